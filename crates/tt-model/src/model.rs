@@ -1,0 +1,76 @@
+use crate::Layout;
+use ndarray::Array2;
+
+/// A raw token: a bin index `0..V-1`, or `V` for stop.
+pub type Token = u32;
+
+/// Next-token logits for a batch of beams: shape `[rows, V + 1]`, raw (no temperature).
+pub type Logits = Array2<f32>;
+
+/// Errors of a sequence model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A token outside `0..=V`.
+    #[error("token {token} at row {row} is out of range 0..={max}")]
+    TokenOutOfRange {
+        /// Row of the batch.
+        row: usize,
+        /// The offending token.
+        token: Token,
+        /// Largest valid token (the stop token).
+        max: Token,
+    },
+    /// The model produced NaN or infinite logits.
+    #[error("non-finite logits at row {row}, column {column}")]
+    NonFiniteLogits {
+        /// Row of the batch.
+        row: usize,
+        /// Column (token) of the first non-finite value.
+        column: usize,
+    },
+    /// A call whose arguments do not fit the current decoding state.
+    #[error("invalid call: {0}")]
+    InvalidCall(String),
+    /// The model files are missing, corrupt, or disagree with their metadata.
+    #[error("model {path}: {reason}")]
+    Load {
+        /// The file concerned.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The inference runtime failed.
+    #[error("runtime: {0}")]
+    Runtime(String),
+}
+
+/// A batched autoregressive model over Trajectory Transformer tokens, holding the decoding
+/// state (token history and KV cache) of a batch of beams.
+///
+/// Implementations must reproduce TT's context cropping exactly: every forward pass sees at
+/// most `max_window` tokens; when a beam is longer, whole transitions are dropped from the
+/// front so that the window starts at an `s^0` token. Logits must equal those of a plain
+/// full-window forward pass over the cropped window.
+pub trait SequenceModel {
+    /// The token layout.
+    fn layout(&self) -> Layout;
+
+    /// Starts decoding `rows` beams that all begin with `prefix`, windows cropped to at most
+    /// `max_window` tokens. Returns the next-token logits after the prefix, `[rows, V + 1]`.
+    fn begin(&mut self, prefix: &[Token], rows: usize, max_window: usize)
+        -> Result<Logits, ModelError>;
+
+    /// Appends one token to every beam (`tokens.len() == rows`) and returns the next-token
+    /// logits, `[rows, V + 1]`.
+    fn step(&mut self, tokens: &[Token]) -> Result<Logits, ModelError>;
+
+    /// Replaces the batch by the beams `parents[i]` (duplicates allowed; the batch size becomes
+    /// `parents.len()`), e.g. after pruning or to expand each beam several times.
+    fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError>;
+
+    /// Number of beams in the batch.
+    fn rows(&self) -> usize;
+
+    /// The full (uncropped) token history of beam `row`.
+    fn history(&self, row: usize) -> &[Token];
+}

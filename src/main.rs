@@ -1,0 +1,2 @@
+//! `pbs`: the command line of the framework.
+fn main() {}
