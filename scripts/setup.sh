@@ -49,11 +49,22 @@ ln -sf "$mj_lib" "$deps/mujoco/libmujoco.so"
 ln -sf "$mj_lib" "$deps/mujoco/libmujoco.so.3.17.0"
 
 # --- qdldl sources for OSQP's offline build --------------------------------------------------
+qdldl_sha=da2016d541c26cefc79bca4d8b5bebfa00f35db19704abb20efbd1c08df3b4c7
 if [ ! -f "$deps/qdldl/CMakeLists.txt" ]; then
   log "fetching qdldl sources (PyPI sdist qdldl==0.1.9.post1)"
   tmp=$(mktemp -d)
-  "$py" -m pip download -q --no-deps --no-binary :all: qdldl==0.1.9.post1 -d "$tmp"
-  tar -xzf "$tmp"/qdldl-0.1.9.post1.tar.gz -C "$tmp"
+  # The sdist straight from the PyPI index (pip download would try to build it), hash-checked.
+  "$py" - "$tmp/qdldl.tar.gz" "$qdldl_sha" <<'PY'
+import hashlib, re, sys, urllib.request
+out, sha = sys.argv[1], sys.argv[2]
+index = urllib.request.urlopen("https://pypi.org/simple/qdldl/", timeout=120).read().decode()
+url = re.search(r'href="([^"#]*qdldl-0\.1\.9\.post1\.tar\.gz)', index).group(1)
+data = urllib.request.urlopen(url, timeout=300).read()
+if hashlib.sha256(data).hexdigest() != sha:
+    sys.exit(f"qdldl sdist hash mismatch from {url}")
+open(out, "wb").write(data)
+PY
+  tar -xzf "$tmp/qdldl.tar.gz" -C "$tmp"
   rm -rf "$deps/qdldl"
   cp -r "$tmp"/qdldl-0.1.9.post1/c/qdldl "$deps/qdldl"
   rm -rf "$tmp"
