@@ -5,6 +5,7 @@
 
 mod layout;
 mod model;
+pub mod testing;
 
 pub use layout::Layout;
 pub use model::{Logits, ModelError, SequenceModel, Token};

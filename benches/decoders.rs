@@ -1,0 +1,2 @@
+//! Benchmark of the decoders crate (written with it).
+fn main() {}

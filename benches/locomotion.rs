@@ -1,0 +1,2 @@
+//! Benchmark of the locomotion crate (written with it).
+fn main() {}

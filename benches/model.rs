@@ -1,0 +1,2 @@
+//! Benchmark of the model crate (written with it).
+fn main() {}

@@ -1,0 +1,2 @@
+//! Benchmark of the portfolio crate (written with it).
+fn main() {}

@@ -1,0 +1,1 @@
+//! Deterministic test models whose next-token distributions are known in closed form.
