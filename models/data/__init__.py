@@ -1,0 +1,1 @@
+"""Offline-RL datasets: SAC behaviour policies, D4RL-recipe dataset generation and readers."""
