@@ -1,0 +1,1 @@
+"""Trajectory Transformer: model, discretizer, training, calibration, ONNX export, TT checkpoint conversion."""

@@ -1,0 +1,230 @@
+"""Export a GPT to the directory format of docs/model-format.md: prefill.onnx, decode.onnx, model.json.
+
+The graphs are checked against the PyTorch full-window forward with ONNX Runtime before
+model.json is written, so a directory with a model.json has passed that check.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .model import GPT
+
+FORMAT_VERSION = 1
+OPSET = 20
+PARITY_TOL = 1e-4
+
+log = logging.getLogger(__name__)
+
+
+class ExportError(RuntimeError):
+    """The exported graphs disagree with PyTorch, or the metadata is inconsistent."""
+
+
+class PrefillGraph(nn.Module):
+    def __init__(self, model: GPT):
+        super().__init__()
+        self.model = model
+
+    def forward(self, tokens):
+        return self.model.prefill(tokens)
+
+
+class DecodeGraph(nn.Module):
+    def __init__(self, model: GPT):
+        super().__init__()
+        self.model = model
+
+    # each cache argument spelled out: the exporter rejects *args with dynamic shapes
+    def forward(self, token, position, cache_keys, cache_values):
+        return self.model.decode(token, position, cache_keys, cache_values)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _cache_shape(model: GPT, batch: int, capacity: int):
+    c = model.cfg
+    return (c.n_layer, batch, c.n_head, capacity, c.n_embd // c.n_head)
+
+
+def export_graphs(model: GPT, out_dir: Path) -> None:
+    """Trace both graphs with dynamic batch (and window length / cache capacity) and save them."""
+    model = model.eval()
+    c = model.cfg
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # the exporter logs one warning per optional torchvision op it cannot register
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+    batch = torch.export.Dim("batch", min=1, max=1 << 16)
+    seq = torch.export.Dim("seq", min=1, max=c.block_size)
+    cap = torch.export.Dim("capacity", min=2, max=1 << 16)
+    t0 = min(c.block_size, 2 * c.transition_dim + 1)
+    tokens = torch.randint(0, c.vocab_size, (2, t0), dtype=torch.int64)
+    with torch.no_grad():
+        prog = torch.onnx.export(
+            PrefillGraph(model),
+            (tokens,),
+            dynamo=True,
+            opset_version=OPSET,
+            input_names=["tokens"],
+            output_names=["logits", "keys", "values"],
+            dynamic_shapes={"tokens": {0: batch, 1: seq}},
+            verbose=False,
+        )
+        prog.save(str(out_dir / "prefill.onnx"))
+        ck = torch.zeros(_cache_shape(model, 2, c.block_size))
+        prog = torch.onnx.export(
+            DecodeGraph(model),
+            (tokens[:, :1], torch.tensor([3], dtype=torch.int64), ck, ck.clone()),
+            dynamo=True,
+            opset_version=OPSET,
+            input_names=["token", "position", "cache_keys", "cache_values"],
+            output_names=["logits", "cache_keys_out", "cache_values_out"],
+            dynamic_shapes={
+                "token": {0: batch},
+                "position": None,
+                "cache_keys": {1: batch, 3: cap},
+                "cache_values": {1: batch, 3: cap},
+            },
+            verbose=False,
+        )
+        prog.save(str(out_dir / "decode.onnx"))
+
+
+def _session(path: Path):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.log_severity_level = 3
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_TOL) -> float:
+    """Compare ORT prefill and token-by-token decode logits with the PyTorch forward.
+
+    Returns the largest absolute difference; raises ExportError above `tol`.
+    """
+    model = model.eval()
+    c = model.cfg
+    g = torch.Generator().manual_seed(seed)
+    b, t = 3, c.block_size
+    tokens = torch.randint(0, c.vocab_size + 1, (b, t), generator=g, dtype=torch.int64)
+    with torch.no_grad():
+        ref = model(tokens).numpy()
+    prefill = _session(out_dir / "prefill.onnx")
+    logits, keys, values = prefill.run(None, {"tokens": tokens.numpy()})
+    worst = float(np.abs(logits - ref).max())
+    short = prefill.run(None, {"tokens": tokens[:, :5].numpy()})[0]
+    worst = max(worst, float(np.abs(short - ref[:, :5]).max()))
+
+    decode = _session(out_dir / "decode.onnx")
+    cap = t + 3  # capacity above the window, with junk in the unused slots
+    ck = np.random.default_rng(seed).standard_normal(_cache_shape(model, b, cap)).astype(np.float32)
+    cv = ck[::-1].copy()
+    for p in range(t):
+        out, ck, cv = decode.run(
+            None,
+            {
+                "token": tokens[:, p : p + 1].numpy(),
+                "position": np.array([p], dtype=np.int64),
+                "cache_keys": ck,
+                "cache_values": cv,
+            },
+        )
+        worst = max(worst, float(np.abs(out - ref[:, p]).max()))
+    worst = max(worst, float(np.abs(ck[:, :, :, :t] - keys).max()))
+    if not worst <= tol:
+        raise ExportError(f"ONNX logits differ from PyTorch by {worst:.3g} (> {tol})")
+    log.info("ONNX parity: max |diff| = %.3g", worst)
+    return worst
+
+
+def write_model_json(
+    model: GPT,
+    out_dir: Path,
+    bin_edges: np.ndarray,
+    *,
+    name: str,
+    env: str | None = None,
+    discount: float = 0.99,
+    temperature: dict | None = None,
+    dataset: dict | None = None,
+    training: dict | None = None,
+) -> dict:
+    """Write model.json (with the sha256 of each graph) and return it."""
+    c = model.cfg
+    edges = np.asarray(bin_edges, dtype=np.float64)
+    if edges.shape != (c.transition_dim, c.vocab_size + 1):
+        raise ExportError(
+            f"bin_edges must be [D={c.transition_dim}, V+1={c.vocab_size + 1}], got {list(edges.shape)}"
+        )
+    if not np.all(np.isfinite(edges)) or np.any(np.diff(edges, axis=1) < 0):
+        raise ExportError("bin_edges must be finite and non-decreasing per dimension")
+    temperature = temperature or {"reward": 1.0, "value": 1.0}
+    for head in ("reward", "value"):
+        if not temperature.get(head, 0) > 0:
+            raise ExportError(f"temperature.{head} must be > 0, got {temperature.get(head)}")
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "name": name,
+        "env": env,
+        "observation_dim": c.observation_dim,
+        "action_dim": c.action_dim,
+        "vocab_size": c.vocab_size,
+        "transition_dim": c.transition_dim,
+        "block_size": c.block_size,
+        "n_layer": c.n_layer,
+        "n_head": c.n_head,
+        "n_embd": c.n_embd,
+        "discount": float(discount),
+        "bin_edges": edges.tolist(),
+        "temperature": {"reward": float(temperature["reward"]), "value": float(temperature["value"])},
+        "dataset": dataset or {"name": None, "sha256": None, "transitions": 0},
+        "training": training or {},
+        "graphs": {
+            g: {"file": f"{g}.onnx", "sha256": sha256_file(out_dir / f"{g}.onnx")}
+            for g in ("prefill", "decode")
+        },
+    }
+    (out_dir / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
+
+
+def export_model(model: GPT, out_dir: Path | str, bin_edges: np.ndarray, **meta) -> dict:
+    """Export, verify against PyTorch, then write model.json; returns the metadata."""
+    out_dir = Path(out_dir)
+    stale = out_dir / "model.json"
+    if stale.exists():
+        stale.unlink()  # a model.json must only ever sit next to graphs that passed the check
+    export_graphs(model, out_dir)
+    worst = verify_graphs(model, out_dir)
+    training = dict(meta.pop("training", None) or {})
+    training["onnx_max_abs_diff"] = worst
+    return write_model_json(model, out_dir, bin_edges, training=training, **meta)
+
+
+def save_state(model: GPT, path: Path | str, **extra) -> None:
+    """state_dict + config, for loading the reference PyTorch model later."""
+    torch.save({"state_dict": model.state_dict(), "config": model.cfg.to_dict(), **extra}, str(path))
+
+
+def load_state(path: Path | str) -> GPT:
+    from .model import GPTConfig
+
+    blob = torch.load(str(path), map_location="cpu", weights_only=False)
+    model = GPT(GPTConfig(**blob["config"]))
+    model.load_state_dict(blob["state_dict"], strict=True)
+    return model.eval()

@@ -1,0 +1,241 @@
+"""The Trajectory Transformer GPT, layer for layer and key for key as in TT's original repository.
+
+Two forward paths share the weights:
+  * `forward` is TT's own full-window pass (pad to whole transitions, per-dimension head), used
+    for training and as the reference the exported graphs are checked against;
+  * `prefill` / `decode` are the cached path the ONNX export traces: the prefill returns every
+    layer's keys and values, the decode step writes one token into a fixed-capacity cache.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass
+class GPTConfig:
+    """Sizes and loss weights; field names follow TT's `model_config` so a converted config maps 1:1."""
+
+    vocab_size: int  # V: bins per dimension (the stop token is V)
+    observation_dim: int  # K
+    action_dim: int  # M
+    block_size: int  # 10 * D - 1 in TT
+    n_layer: int = 4
+    n_head: int = 4
+    n_embd: int = 128
+    embd_pdrop: float = 0.1
+    resid_pdrop: float = 0.1
+    attn_pdrop: float = 0.1
+    action_weight: float = 5.0
+    reward_weight: float = 1.0
+    value_weight: float = 1.0
+
+    @property
+    def transition_dim(self) -> int:
+        """D = K + M + 2 (reward and value tokens close every transition)."""
+        return self.observation_dim + self.action_dim + 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def value_token_mask(block_size: int, transition_dim: int) -> torch.Tensor:
+    """TT's attention mask: causal, and no position attends to a value token (itself included)."""
+    mask = torch.tril(torch.ones(block_size, block_size))
+    mask[:, transition_dim - 1 :: transition_dim] = 0
+    return mask.view(1, 1, block_size, block_size)
+
+
+class EinLinear(nn.Module):
+    """One bias-free linear map per position-in-transition (TT's `EinLinear`, weight [D, out, in])."""
+
+    def __init__(self, n_models: int, in_features: int, out_features: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(n_models, out_features, in_features))
+        for i in range(n_models):
+            nn.init.kaiming_uniform_(self.weight[i], a=math.sqrt(5))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: [B, n_models, in] -> [B, n_models, out]
+        return torch.einsum("eoi,bei->beo", self.weight, x)
+
+
+class CausalSelfAttention(nn.Module):
+    def __init__(self, cfg: GPTConfig):
+        super().__init__()
+        e = cfg.n_embd
+        self.key = nn.Linear(e, e)
+        self.query = nn.Linear(e, e)
+        self.value = nn.Linear(e, e)
+        self.attn_drop = nn.Dropout(cfg.attn_pdrop)
+        self.resid_drop = nn.Dropout(cfg.resid_pdrop)
+        self.proj = nn.Linear(e, e)
+        self.register_buffer("mask", value_token_mask(cfg.block_size, cfg.transition_dim))
+        self.n_head = cfg.n_head
+
+    def _heads(self, lin: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+        b, t, c = x.shape
+        return lin(x).view(b, t, self.n_head, c // self.n_head).transpose(1, 2)
+
+    def forward(self, x: torch.Tensor):
+        """Full-window attention; also returns keys and values [B, H, T, hd] for the cache."""
+        b, t, c = x.shape
+        k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
+        att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(k.size(-1)))
+        att = att.masked_fill(self.mask[:, :, :t, :t] == 0, float("-inf"))
+        att = self.attn_drop(F.softmax(att, dim=-1))
+        y = (att @ v).transpose(1, 2).contiguous().view(b, t, c)
+        return self.resid_drop(self.proj(y)), k, v
+
+    def step(self, x, position, allowed, cache_k, cache_v):
+        """One new token per row against a fixed-capacity cache; writes slot `position`.
+
+        x: [B, 1, E]; allowed: [C] bool (slots this position may attend to);
+        cache_k/v: [B, H, C, hd]. Returns (y [B, 1, E], new cache_k, new cache_v).
+        """
+        b, _, c = x.shape
+        k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
+        slot = torch.arange(cache_k.shape[2], device=x.device) == position  # [C]
+        slot = slot.view(1, 1, -1, 1)
+        cache_k = torch.where(slot, k, cache_k)
+        cache_v = torch.where(slot, v, cache_v)
+        att = (q @ cache_k.transpose(-2, -1)) * (1.0 / math.sqrt(k.size(-1)))  # [B, H, 1, C]
+        att = att.masked_fill(~allowed.view(1, 1, 1, -1), float("-inf"))
+        att = F.softmax(att, dim=-1)
+        y = (att @ cache_v).transpose(1, 2).contiguous().view(b, 1, c)
+        return self.proj(y), cache_k, cache_v
+
+
+class Block(nn.Module):
+    def __init__(self, cfg: GPTConfig):
+        super().__init__()
+        self.ln1 = nn.LayerNorm(cfg.n_embd)
+        self.ln2 = nn.LayerNorm(cfg.n_embd)
+        self.attn = CausalSelfAttention(cfg)
+        self.mlp = nn.Sequential(
+            nn.Linear(cfg.n_embd, 4 * cfg.n_embd),
+            nn.GELU(),
+            nn.Linear(4 * cfg.n_embd, cfg.n_embd),
+            nn.Dropout(cfg.resid_pdrop),
+        )
+
+    def forward(self, x):
+        y, k, v = self.attn(self.ln1(x))
+        x = x + y
+        return x + self.mlp(self.ln2(x)), k, v
+
+    def step(self, x, position, allowed, cache_k, cache_v):
+        y, cache_k, cache_v = self.attn.step(self.ln1(x), position, allowed, cache_k, cache_v)
+        x = x + y
+        return x + self.mlp(self.ln2(x)), cache_k, cache_v
+
+
+class GPT(nn.Module):
+    """TT's GPT. Takes raw tokens (0..V-1 per dimension, V = stop) and offsets them itself."""
+
+    def __init__(self, cfg: GPTConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.vocab_size = cfg.vocab_size
+        self.transition_dim = cfg.transition_dim
+        self.stop_token = cfg.vocab_size * cfg.transition_dim
+        self.tok_emb = nn.Embedding(self.stop_token + 1, cfg.n_embd)
+        self.pos_emb = nn.Parameter(torch.zeros(1, cfg.block_size, cfg.n_embd))
+        self.drop = nn.Dropout(cfg.embd_pdrop)
+        self.blocks = nn.Sequential(*[Block(cfg) for _ in range(cfg.n_layer)])
+        self.ln_f = nn.LayerNorm(cfg.n_embd)
+        self.head = EinLinear(cfg.transition_dim, cfg.n_embd, cfg.vocab_size + 1)
+        self.apply(self._init_weights)
+
+    @staticmethod
+    def _init_weights(module):
+        # TT's minGPT init: N(0, 0.02) for Linear and Embedding, zero bias, unit LayerNorm.
+        if isinstance(module, (nn.Linear, nn.Embedding)):
+            module.weight.data.normal_(mean=0.0, std=0.02)
+            if isinstance(module, nn.Linear) and module.bias is not None:
+                module.bias.data.zero_()
+        elif isinstance(module, nn.LayerNorm):
+            module.bias.data.zero_()
+            module.weight.data.fill_(1.0)
+
+    def offset_tokens(self, idx: torch.Tensor, start: torch.Tensor | int = 0) -> torch.Tensor:
+        """Raw token at window position i -> k + (i mod D) * V; stop -> V * D."""
+        t = idx.shape[1]
+        pos = torch.arange(t, device=idx.device) + start
+        offset_idx = idx + (pos % self.transition_dim) * self.vocab_size
+        return torch.where(idx == self.vocab_size, torch.full_like(idx, self.stop_token), offset_idx)
+
+    def forward(self, idx: torch.Tensor) -> torch.Tensor:
+        """TT's full-window forward: logits [B, T, V+1] for raw tokens [B, T]."""
+        b, t = idx.shape
+        if t > self.cfg.block_size:
+            raise ValueError(f"window of {t} tokens exceeds block size {self.cfg.block_size}")
+        x = self.drop(self.tok_emb(self.offset_tokens(idx)) + self.pos_emb[:, :t, :])
+        for block in self.blocks:
+            x, _, _ = block(x)
+        x = self.ln_f(x)
+        # pad to whole transitions so each row of D embeddings meets the D head matrices
+        n_pad = (self.transition_dim - t % self.transition_dim) % self.transition_dim
+        x = torch.cat([x, x.new_zeros(b, n_pad, x.shape[-1])], dim=1)
+        logits = self.head(x.view(-1, self.transition_dim, x.shape[-1]))
+        return logits.reshape(b, t + n_pad, self.vocab_size + 1)[:, :t]
+
+    def loss(self, x, y, mask):
+        """TT's weighted, masked token cross-entropy (targets y are x shifted by one)."""
+        logits = self.forward(x)
+        b, t = x.shape
+        loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1), reduction="none")
+        weights = self.token_weights(t, start=1, device=x.device)
+        loss = loss.view(b, t) * weights
+        return (loss * mask).mean()
+
+    def token_weights(self, t: int, start: int = 0, device=None) -> torch.Tensor:
+        """Per-position loss weight of the dimension at window position start..start+t-1."""
+        c = self.cfg
+        per_dim = torch.cat(
+            [
+                torch.ones(c.observation_dim),
+                torch.full((c.action_dim,), c.action_weight),
+                torch.tensor([c.reward_weight, c.value_weight]),
+            ]
+        ).to(device)
+        pos = torch.arange(start, start + t, device=device)
+        return per_dim[pos % self.transition_dim]
+
+    # ---- cached path (traced by the ONNX export; dropout is off in eval mode) ----
+
+    def prefill(self, idx: torch.Tensor):
+        """Logits [B, T, V+1] plus keys and values [L, B, H, T, hd] of every layer."""
+        b, t = idx.shape
+        x = self.tok_emb(self.offset_tokens(idx)) + self.pos_emb[:, :t, :]
+        keys, values = [], []
+        for block in self.blocks:
+            x, k, v = block(x)
+            keys.append(k)
+            values.append(v)
+        x = self.ln_f(x)
+        w = self.head.weight[torch.arange(t, device=idx.device) % self.transition_dim]  # [T, V+1, E]
+        logits = torch.einsum("bte,tve->btv", x, w)
+        return logits, torch.stack(keys), torch.stack(values)
+
+    def decode(self, token, position, cache_keys, cache_values):
+        """One token per row at window position `position` ([1] int64) against the cache."""
+        d = self.transition_dim
+        cap = cache_keys.shape[3]
+        x = self.tok_emb(self.offset_tokens(token, position)) + self.pos_emb[:, position, :]
+        slots = torch.arange(cap, device=token.device)
+        allowed = (slots <= position) & (slots % d != d - 1)
+        new_k, new_v = [], []
+        for i, block in enumerate(self.blocks):
+            x, k, v = block.step(x, position, allowed, cache_keys[i], cache_values[i])
+            new_k.append(k)
+            new_v.append(v)
+        x = self.ln_f(x)  # [B, 1, E]
+        w = self.head.weight[position % d]  # [1, V+1, E]
+        logits = torch.einsum("be,ve->bv", x[:, 0, :], w[0])
+        return logits, torch.stack(new_k), torch.stack(new_v)
