@@ -1,0 +1,80 @@
+//! The seam between this crate and the code that actually plays an episode (env + model +
+//! decoder): the runner trait, what it reports per step and what it returns.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::RunError;
+use crate::plan::RunSpec;
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Ran for the full episode length (time limit).
+    TimeLimit,
+    /// The environment terminated it early (e.g. the hopper fell).
+    Terminated,
+}
+
+/// Decoder diagnostics summarised over the episode.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostics {
+    /// Mean effective beam width over planning steps (PBS: 1 / sum of squared weights).
+    pub mean_effective_beam_width: Option<f64>,
+    /// Portfolio QP solves that failed (the decoder then used its documented recovery).
+    pub solver_failures: u64,
+    /// Any further decoder-specific scalars (kept open so decoders can add their own).
+    pub extra: BTreeMap<String, f64>,
+}
+
+/// What a runner returns for one finished episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeResult {
+    /// Undiscounted sum of rewards.
+    pub raw_return: f64,
+    /// D4RL-normalised return (0 = random, 100 = expert).
+    pub normalized_return: f64,
+    /// Steps taken.
+    pub length: u64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Diagnostics summary.
+    pub diagnostics: Diagnostics,
+    /// Per-step series kept for plots, e.g. `effective_beam_width`.
+    pub series: BTreeMap<String, Vec<f64>>,
+}
+
+/// One environment step as reported to the observer: its reward and where the time went.
+#[derive(Debug, Clone, Copy)]
+pub struct StepReport<'a> {
+    /// The reward of this step.
+    pub reward: f64,
+    /// Time per component (e.g. `model`, `solver`, `env`), summing to the step's time.
+    pub components: &'a [(&'a str, Duration)],
+}
+
+/// Receives every step of a running episode: drives the progress bars and the per-step
+/// timing summary, so runners never print or time things themselves.
+pub trait EpisodeObserver {
+    /// Called once after each environment step.
+    fn on_step(&mut self, step: &StepReport<'_>);
+}
+
+/// Plays one episode. The binary implements it over env + model + decoder; tests use
+/// [`crate::testing::SyntheticRunner`]. Must be deterministic given the spec (the seed).
+pub trait EpisodeRunner: Sync {
+    /// Runs `spec`, reporting each step to `observer`.
+    fn run_episode(
+        &self,
+        spec: &RunSpec,
+        observer: &mut dyn EpisodeObserver,
+    ) -> Result<EpisodeResult, RunError>;
+
+    /// Versions of the components it runs (e.g. `onnxruntime`, `mujoco`), for provenance.
+    fn versions(&self) -> BTreeMap<String, String> {
+        BTreeMap::new()
+    }
+}

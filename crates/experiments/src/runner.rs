@@ -1,0 +1,240 @@
+//! Running an experiment: parallel episodes over a shared work queue, progress bars, durable
+//! records, and resume (finished run ids are skipped).
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::config::Experiment;
+use crate::episode::EpisodeRunner;
+use crate::error::{ExperimentError, StoreError};
+use crate::manifest::write_manifest;
+use crate::plan::{config_hash, expand, RunSpec};
+use crate::provenance::{git_commit, versions};
+use crate::record::{EpisodeRecord, Provenance, TimingObserver};
+use crate::shard::Shard;
+use crate::store::{read_all, RecordWriter};
+
+/// Whether to draw progress bars.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Progress {
+    /// On a terminal, unless `CI` is set.
+    #[default]
+    Auto,
+    /// Never.
+    Hidden,
+}
+
+/// Options of one `run` invocation (the config holds everything else).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Only this shard's runs; `None` = all.
+    pub shard: Option<Shard>,
+    /// Overrides the config's `threads`.
+    pub threads: Option<usize>,
+    /// Progress bars.
+    pub progress: Progress,
+}
+
+/// What a `run` invocation did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Runs in this shard.
+    pub total: usize,
+    /// Already finished before this invocation (skipped).
+    pub skipped: usize,
+    /// Finished by this invocation.
+    pub completed: usize,
+    /// The records file written (if any record was).
+    pub records_file: Option<PathBuf>,
+}
+
+/// Runs every unfinished episode of `exp` (in `options.shard`) with `runner`.
+pub fn run(
+    exp: &Experiment,
+    runner: &dyn EpisodeRunner,
+    options: &RunOptions,
+) -> Result<RunSummary, ExperimentError> {
+    let all = expand(exp);
+    let hash = config_hash(&exp.name, &all);
+    let shard = options.shard.unwrap_or(Shard::ALL);
+    let mine: Vec<RunSpec> = all
+        .into_iter()
+        .filter(|r| shard.contains(&r.run_id))
+        .collect();
+    let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
+    let versions = versions(runner.versions());
+    write_manifest(exp, &hash, &commit, &versions)?;
+
+    let done = read_all(&exp.output)?;
+    let pending: Vec<&RunSpec> = mine
+        .iter()
+        .filter(|r| !done.contains_key(&r.run_id))
+        .collect();
+    let skipped = mine.len() - pending.len();
+    tracing::info!(experiment = %exp.name, shard = %shard, total = mine.len(), skipped, pending = pending.len(), "starting");
+
+    let bar = progress_bar(options.progress, mine.len() as u64, skipped as u64);
+    let writer = Mutex::new(RecordWriter::new(&exp.output, &shard.tag()));
+    let next = AtomicUsize::new(0);
+    let steps = AtomicU64::new(0);
+    let stop = AtomicBool::new(false);
+    let failures: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
+    let store_error: Mutex<Option<StoreError>> = Mutex::new(None);
+    let completed = AtomicUsize::new(0);
+    let started = Instant::now();
+    let threads = options
+        .threads
+        .unwrap_or(exp.threads)
+        .max(1)
+        .min(pending.len().max(1));
+
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(spec) = pending.get(i) else { break };
+                let t0 = Instant::now();
+                let mut tick = || {
+                    let n = steps.fetch_add(1, Ordering::Relaxed) + 1;
+                    if n % 64 == 0 {
+                        let rate = n as f64 / started.elapsed().as_secs_f64().max(1e-9);
+                        bar.set_message(format!("{rate:.0} env steps/s"));
+                    }
+                };
+                let mut observer = TimingObserver::new(&mut tick);
+                let result = runner.run_episode(spec, &mut observer);
+                let elapsed = t0.elapsed();
+                match result {
+                    Ok(result) => {
+                        let timing = observer.summary(elapsed, unix_now());
+                        let record = EpisodeRecord {
+                            run_id: spec.run_id.clone(),
+                            experiment: exp.name.clone(),
+                            env: spec.env.clone(),
+                            dataset: spec.dataset.clone(),
+                            decoder: spec.decoder.clone(),
+                            decoder_kind: spec.decoder_kind.clone(),
+                            variant: spec.variant.clone(),
+                            params: spec.params.clone(),
+                            swept: spec.swept.clone(),
+                            seed: spec.seed,
+                            episode_length: spec.episode_length,
+                            raw_return: result.raw_return,
+                            normalized_return: result.normalized_return,
+                            length: result.length,
+                            outcome: result.outcome,
+                            diagnostics: result.diagnostics,
+                            series: result.series,
+                            timing,
+                            provenance: Provenance {
+                                commit: commit.clone(),
+                                versions: versions.clone(),
+                                config_hash: hash.clone(),
+                                model_hash: spec.model_hash.clone(),
+                            },
+                        };
+                        let appended = writer.lock().expect("writer lock").append(&record);
+                        if let Err(e) = appended {
+                            stop.store(true, Ordering::Relaxed);
+                            store_error.lock().expect("error lock").get_or_insert(e);
+                            break;
+                        }
+                        completed.fetch_add(1, Ordering::Relaxed);
+                        bar.inc(1);
+                    }
+                    Err(e) => {
+                        tracing::error!(run_id = %spec.run_id, env = %spec.env, decoder = %spec.variant, seed = spec.seed, error = %e, "episode failed");
+                        failures.lock().expect("failure lock").push((spec.run_id.clone(), e.message));
+                    }
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+
+    if let Some(e) = store_error.into_inner().expect("error lock") {
+        return Err(e.into());
+    }
+    let failures = failures.into_inner().expect("failure lock");
+    let completed = completed.into_inner();
+    if let Some((id, msg)) = failures.first() {
+        return Err(ExperimentError::Episodes {
+            failed: failures.len(),
+            attempted: completed + failures.len(),
+            first_run_id: id.clone(),
+            first_error: msg.clone(),
+        });
+    }
+    let writer = writer.into_inner().expect("writer lock");
+    Ok(RunSummary {
+        total: mine.len(),
+        skipped,
+        completed,
+        records_file: (completed > 0).then(|| writer.path().to_path_buf()),
+    })
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+fn progress_bar(mode: Progress, total: u64, done: u64) -> ProgressBar {
+    let visible = mode == Progress::Auto
+        && std::io::stderr().is_terminal()
+        && std::env::var_os("CI").is_none();
+    let target = if visible {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(total), target);
+    let style = ProgressStyle::with_template(
+        "{bar:30} {pos}/{len} episodes  {msg}  elapsed {elapsed}  ETA {eta}",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar.set_position(done);
+    bar.reset_eta();
+    bar
+}
+
+/// One line per run for `--dry-run`: what the config expands to and what is already done.
+pub fn dry_run(exp: &Experiment, shard: Option<Shard>) -> Result<String, ExperimentError> {
+    let shard = shard.unwrap_or(Shard::ALL);
+    let done = read_all(&exp.output)?;
+    let mut out = String::new();
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    out.push_str("run_id                    shard  status   env                dataset                      decoder                          seed\n");
+    for r in expand(exp).iter().filter(|r| shard.contains(&r.run_id)) {
+        let status = if done.contains_key(&r.run_id) {
+            "done"
+        } else {
+            "pending"
+        };
+        *counts.entry(status).or_default() += 1;
+        let s = crate::shard::shard_of(&r.run_id, shard.count);
+        out.push_str(&format!(
+            "{:<25} {:<6} {:<8} {:<18} {:<28} {:<32} {}\n",
+            r.run_id, s, status, r.env, r.dataset, r.variant, r.seed
+        ));
+    }
+    out.push_str(&format!(
+        "{} runs in shard {shard}: {} pending, {} done; output {}\n",
+        counts.values().sum::<usize>(),
+        counts.get("pending").copied().unwrap_or(0),
+        counts.get("done").copied().unwrap_or(0),
+        exp.output.display()
+    ));
+    Ok(out)
+}

@@ -1,0 +1,175 @@
+//! The result store: JSON Lines under `<output>/records/`, one file per writing process, each
+//! record appended with one `write` and an `fsync`. A process killed mid-write leaves at most
+//! one torn last line in its own file; readers drop it (with a warning) and the run reruns.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use crate::error::StoreError;
+use crate::record::EpisodeRecord;
+
+/// Subdirectory of the output directory holding the records files.
+pub const RECORDS_DIR: &str = "records";
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Appends records durably to a file of its own.
+pub struct RecordWriter {
+    path: PathBuf,
+    file: Option<File>,
+}
+
+impl RecordWriter {
+    /// A writer for `output`; `tag` (e.g. the shard) goes into the file name together with the
+    /// process id and start time, so concurrent or successive processes never share a file.
+    /// The file is created on the first record.
+    pub fn new(output: &Path, tag: &str) -> Self {
+        let nanos = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let name = format!("{tag}-{}-{nanos}.jsonl", std::process::id());
+        RecordWriter {
+            path: output.join(RECORDS_DIR).join(name),
+            file: None,
+        }
+    }
+
+    /// The file this writer appends to.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes one record as one line with a single write, then syncs it to disk.
+    pub fn append(&mut self, record: &EpisodeRecord) -> Result<(), StoreError> {
+        let mut line = serde_json::to_string(record).map_err(|e| StoreError::Serialise {
+            run_id: record.run_id.clone(),
+            reason: e.to_string(),
+        })?;
+        line.push('\n');
+        if self.file.is_none() {
+            let dir = self.path.parent().unwrap_or(Path::new("."));
+            std::fs::create_dir_all(dir).map_err(io(dir))?;
+            let f = OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.path)
+                .map_err(io(&self.path))?;
+            // Make the new directory entry itself durable.
+            if let Ok(d) = File::open(dir) {
+                let _ = d.sync_all();
+            }
+            self.file = Some(f);
+        }
+        let f = self.file.as_mut().expect("opened above");
+        f.write_all(line.as_bytes()).map_err(io(&self.path))?;
+        f.sync_data().map_err(io(&self.path))?;
+        Ok(())
+    }
+}
+
+/// A record with the file it was read from.
+#[derive(Debug, Clone)]
+pub struct StoredRecord {
+    /// The record.
+    pub record: EpisodeRecord,
+    /// Its records file.
+    pub file: PathBuf,
+}
+
+/// Every records file under `output/records`, sorted by name.
+pub fn record_files(output: &Path) -> Result<Vec<PathBuf>, StoreError> {
+    let dir = output.join(RECORDS_DIR);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(io(&dir))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "jsonl"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Reads one records file. A final line without its newline is a torn write: dropped with a
+/// warning. Any other bad line is corruption and an error.
+pub fn read_file(path: &Path) -> Result<Vec<EpisodeRecord>, StoreError> {
+    let text = std::fs::read(path).map_err(io(path))?;
+    let text = String::from_utf8_lossy(&text);
+    let mut out = Vec::new();
+    let complete = text.ends_with('\n');
+    let lines: Vec<&str> = text.split_terminator('\n').collect();
+    for (i, line) in lines.iter().enumerate() {
+        let last = i + 1 == lines.len();
+        if line.trim().is_empty() {
+            continue;
+        }
+        if last && !complete {
+            tracing::warn!(
+                file = %path.display(),
+                line = i + 1,
+                "dropping a torn last record (interrupted write); its run will be redone"
+            );
+            continue;
+        }
+        let record =
+            serde_json::from_str::<EpisodeRecord>(line).map_err(|e| StoreError::Corrupt {
+                path: path.to_path_buf(),
+                line: i + 1,
+                reason: e.to_string(),
+            })?;
+        out.push(record);
+    }
+    Ok(out)
+}
+
+/// All records in `output`, one per run id. Duplicates (the same run finished by two processes,
+/// or shards merged twice) are kept once when they agree apart from timings and code
+/// provenance; a disagreement is
+/// a [`StoreError::Conflict`].
+pub fn read_all(output: &Path) -> Result<BTreeMap<String, StoredRecord>, StoreError> {
+    let mut by_id: BTreeMap<String, StoredRecord> = BTreeMap::new();
+    for file in record_files(output)? {
+        for record in read_file(&file)? {
+            add(&mut by_id, record, &file)?;
+        }
+    }
+    Ok(by_id)
+}
+
+pub(crate) fn add(
+    by_id: &mut BTreeMap<String, StoredRecord>,
+    record: EpisodeRecord,
+    file: &Path,
+) -> Result<(), StoreError> {
+    match by_id.get(&record.run_id) {
+        Some(prev) => {
+            if prev.record.result_part() != record.result_part() {
+                return Err(StoreError::Conflict {
+                    run_id: record.run_id,
+                    first: prev.file.clone(),
+                    second: file.to_path_buf(),
+                });
+            }
+            tracing::debug!(run_id = %record.run_id, "duplicate record ignored");
+        }
+        None => {
+            by_id.insert(
+                record.run_id.clone(),
+                StoredRecord {
+                    record,
+                    file: file.to_path_buf(),
+                },
+            );
+        }
+    }
+    Ok(())
+}
