@@ -1,1 +1,27 @@
-//! Placeholder: filled in by its issue.
+//! The mathematical core of Portfolio Beam Search: the mean-variance problem over decoding
+//! candidates, the similarity matrices that give it its covariance, and interchangeable QP
+//! backends that solve it.
+//!
+//! A decoding step builds `S` with a [`SimilarityTracker`] (incrementally, as children extend
+//! their parents), wraps it with the candidates' expected returns and stds in a
+//! [`PortfolioProblem`], and asks a [`QpBackend`] (chosen by [`BackendKind`], as configs name
+//! it) for a [`Portfolio`] of weights on the simplex.
+
+mod backend;
+mod clarabel_backend;
+mod error;
+pub mod instances;
+mod native;
+mod osqp_backend;
+mod problem;
+mod similarity;
+mod solution;
+
+pub use backend::{BackendKind, QpBackend, UnknownBackend};
+pub use clarabel_backend::ClarabelBackend;
+pub use error::{ProblemError, SimilarityError, SolveError};
+pub use native::NativeBackend;
+pub use osqp_backend::OsqpBackend;
+pub use problem::{Kkt, PortfolioProblem};
+pub use similarity::{smc_matrix, SimilarityTracker};
+pub use solution::{Portfolio, SolveStatus};

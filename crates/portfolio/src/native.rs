@@ -1,0 +1,400 @@
+//! An exact primal active-set solver for the portfolio QP on the simplex.
+//!
+//! On a support set `F` the equality-constrained problem has the closed form
+//! `w_F = Q_FF^{-1}(mu_F + nu 1)`, `nu = (1 - 1'Q_FF^{-1}mu_F) / 1'Q_FF^{-1}1`, so the solver
+//! only keeps a Cholesky factor of `Q_FF`, extended by one row when a candidate enters the
+//! support and downdated (Givens rotations) when one leaves. Each solve is then `O(|F|^2)`
+//! and the price check on the off-support candidates streams `|F|` rows of `S`. Answers are
+//! exact up to rounding (KKT residuals around 1e-15 on typical instances), unlike the
+//! tolerance-based backends.
+//!
+//! The factor is taken of `Q + rho 11'` instead of `Q`: on the simplex `(1'w)^2 = 1`, so the
+//! objective only shifts by a constant, but the matrix stays positive definite on any support
+//! where the restricted problem has a unique solution, even when `alpha = 0` and `Q` itself is
+//! singular (`delta = 0`, zero standard deviations). Where the restricted problem is not
+//! unique (duplicate candidates with `alpha = 0`), a new candidate has a zero pivot; the solver
+//! then moves along the zero-curvature direction, which decreases the objective linearly,
+//! until a support weight reaches zero, and swaps the two.
+
+use crate::{Portfolio, PortfolioProblem, SolveError, SolveStatus};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Relative size below which a new Cholesky pivot counts as zero (see module docs).
+const PIVOT_TOL: f64 = 1e-11;
+/// Optimality tolerance on reduced costs, relative to the problem's scale.
+const PRICE_TOL: f64 = 1e-13;
+
+/// The native backend. Holds a reusable workspace so repeated solves (one per decoding step)
+/// do not allocate; concurrent solves on one instance each get a private workspace.
+#[derive(Debug)]
+pub struct NativeBackend {
+    max_iterations: Option<usize>,
+    workspace: Mutex<Workspace>,
+}
+
+impl Default for NativeBackend {
+    fn default() -> Self {
+        Self {
+            max_iterations: None,
+            workspace: Mutex::new(Workspace::default()),
+        }
+    }
+}
+
+impl NativeBackend {
+    /// Caps the number of active-set changes (default `10 N + 100`, far above the `~|F|`
+    /// a solve normally takes); reaching the cap is reported as `MaxIterations`.
+    pub fn with_max_iterations(mut self, max_iterations: usize) -> Self {
+        self.max_iterations = Some(max_iterations);
+        self
+    }
+}
+
+impl crate::QpBackend for NativeBackend {
+    fn name(&self) -> &'static str {
+        "native"
+    }
+
+    fn solve(&self, problem: &PortfolioProblem) -> Result<Portfolio, SolveError> {
+        let start = Instant::now();
+        let n = problem.len();
+        let max_iter = self.max_iterations.unwrap_or(10 * n + 100);
+        let (weights, iterations) = match self.workspace.try_lock() {
+            Ok(mut ws) => ws.solve(problem, max_iter)?,
+            Err(_) => Workspace::default().solve(problem, max_iter)?,
+        };
+        let objective = problem.objective(&weights);
+        let kkt_residual = problem.kkt_residual(&weights);
+        let solve_time = start.elapsed();
+        tracing::trace!(
+            n,
+            iterations,
+            ?solve_time,
+            kkt_residual,
+            "native portfolio solve"
+        );
+        Ok(Portfolio {
+            weights,
+            objective,
+            status: SolveStatus::Solved,
+            iterations,
+            solve_time,
+            kkt_residual,
+        })
+    }
+}
+
+/// Buffers of one solve, kept between solves.
+#[derive(Debug, Default)]
+struct Workspace {
+    /// Lower Cholesky factor of `Qt_FF`, row-major with row stride `n`.
+    l: Vec<f64>,
+    /// Support, in factor order.
+    support: Vec<usize>,
+    in_support: Vec<bool>,
+    /// Current feasible point (full length).
+    w: Vec<f64>,
+    /// Solutions of `Qt_FF a = mu_F` and `Qt_FF b = 1`, then the EQP point.
+    a: Vec<f64>,
+    b: Vec<f64>,
+    target: Vec<f64>,
+    /// Scratch of support length.
+    col: Vec<f64>,
+    /// `S_{:,F} (u_F * w_F)`, full length.
+    acc: Vec<f64>,
+}
+
+/// The data the solver reads, with `rho` of `Qt = Q + rho 11'`.
+struct Data<'a> {
+    p: &'a PortfolioProblem,
+    n: usize,
+    rho: f64,
+    two_delta: f64,
+    two_alpha: f64,
+}
+
+impl Data<'_> {
+    fn qt(&self, i: usize, j: usize) -> f64 {
+        let u = self.p.u();
+        let mut q = self.two_delta * u[i] * u[j] * self.p.similarity_row(i)[j] + self.rho;
+        if i == j {
+            q += self.two_alpha;
+        }
+        q
+    }
+}
+
+impl Workspace {
+    fn reset(&mut self, n: usize) {
+        self.l.resize(n * n, 0.0);
+        self.support.clear();
+        self.in_support.clear();
+        self.in_support.resize(n, false);
+        self.w.clear();
+        self.w.resize(n, 0.0);
+        for v in [&mut self.a, &mut self.b, &mut self.target, &mut self.col] {
+            v.clear();
+        }
+        self.acc.clear();
+        self.acc.resize(n, 0.0);
+    }
+
+    fn solve(
+        &mut self,
+        problem: &PortfolioProblem,
+        max_iter: usize,
+    ) -> Result<(Vec<f64>, usize), SolveError> {
+        let n = problem.len();
+        self.reset(n);
+        let mu = problem.mu();
+        let u = problem.u();
+        let two_delta = 2.0 * problem.delta();
+        let two_alpha = 2.0 * problem.alpha();
+        let max_diag = u
+            .iter()
+            .map(|ui| two_delta * ui * ui + two_alpha)
+            .fold(0.0, f64::max);
+        let rho = if max_diag > 0.0 { max_diag } else { 1.0 };
+        let data = Data {
+            p: problem,
+            n,
+            rho,
+            two_delta,
+            two_alpha,
+        };
+        let (mu_min, mu_max) = mu
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &m| {
+                (lo.min(m), hi.max(m))
+            });
+        let tol = PRICE_TOL * ((mu_max - mu_min) + max_diag);
+
+        // Start at the best vertex: f(e_i) = Q_ii / 2 - mu_i.
+        let k0 = (0..n)
+            .min_by(|&i, &j| {
+                let fi = 0.5 * (two_delta * u[i] * u[i] + two_alpha) - mu[i];
+                let fj = 0.5 * (two_delta * u[j] * u[j] + two_alpha) - mu[j];
+                fi.total_cmp(&fj)
+            })
+            .unwrap_or(0);
+        self.w[k0] = 1.0;
+        self.support.push(k0);
+        self.in_support[k0] = true;
+        self.l[0] = data.qt(k0, k0).sqrt();
+
+        let mut iterations = 0;
+        loop {
+            iterations += 1;
+            if iterations > max_iter {
+                return Err(not_converged(SolveStatus::MaxIterations, iterations - 1));
+            }
+            self.solve_equality(&data);
+            let k = self.support.len();
+            // Ratio test towards the equality-constrained optimum.
+            let mut blocking: Option<(usize, f64)> = None;
+            for m in 0..k {
+                let (wm, tm) = (self.w[self.support[m]], self.target[m]);
+                if tm < 0.0 {
+                    let t = wm / (wm - tm);
+                    if blocking.is_none_or(|(_, best)| t < best) {
+                        blocking = Some((m, t));
+                    }
+                }
+            }
+            if let Some((p, t)) = blocking {
+                for m in 0..k {
+                    let i = self.support[m];
+                    self.w[i] += t * (self.target[m] - self.w[i]);
+                }
+                self.w[self.support[p]] = 0.0;
+                self.remove(p, n);
+                continue;
+            }
+            for m in 0..k {
+                self.w[self.support[m]] = self.target[m];
+            }
+            // Price the off-support candidates: reduced cost g_j - nu with g = Qt w - mu.
+            let Some((j, reduced)) = self.most_negative_reduced_cost(&data) else {
+                break;
+            };
+            if reduced >= -tol {
+                break;
+            }
+            self.enter(&data, j)?;
+        }
+        Ok((self.w.clone(), iterations))
+    }
+
+    /// Solves the equality-constrained problem on the support into `target`.
+    fn solve_equality(&mut self, data: &Data<'_>) {
+        let k = self.support.len();
+        let n = data.n;
+        let mu = data.p.mu();
+        self.a.clear();
+        self.a.extend(self.support.iter().map(|&i| mu[i]));
+        self.b.clear();
+        self.b.resize(k, 1.0);
+        cholesky_solve(&self.l, n, k, &mut self.a);
+        cholesky_solve(&self.l, n, k, &mut self.b);
+        let sa: f64 = self.a.iter().sum();
+        let sb: f64 = self.b.iter().sum();
+        let nu = (1.0 - sa) / sb;
+        self.target.clear();
+        self.target
+            .extend(self.a.iter().zip(&self.b).map(|(a, b)| a + nu * b));
+    }
+
+    /// The off-support candidate with the most negative reduced cost, if any is off support.
+    fn most_negative_reduced_cost(&mut self, data: &Data<'_>) -> Option<(usize, f64)> {
+        let n = data.n;
+        let p = data.p;
+        let u = p.u();
+        let mu = p.mu();
+        self.acc.iter_mut().for_each(|x| *x = 0.0);
+        for &i in &self.support {
+            let v = u[i] * self.w[i];
+            for (acc, s) in self.acc.iter_mut().zip(p.similarity_row(i)) {
+                *acc += v * s;
+            }
+        }
+        let mass: f64 = self.support.iter().map(|&i| self.w[i]).sum();
+        let grad = |j: usize, acc: f64, w: f64| {
+            data.two_delta * u[j] * acc + data.two_alpha * w + data.rho * mass - mu[j]
+        };
+        // nu from the support (all equal at the EQP point up to rounding): their mean.
+        let k = self.support.len() as f64;
+        let nu = self
+            .support
+            .iter()
+            .map(|&i| grad(i, self.acc[i], self.w[i]))
+            .sum::<f64>()
+            / k;
+        let mut best: Option<(usize, f64)> = None;
+        for j in 0..n {
+            if self.in_support[j] {
+                continue;
+            }
+            let r = grad(j, self.acc[j], 0.0) - nu;
+            if best.is_none_or(|(_, b)| r < b) {
+                best = Some((j, r));
+            }
+        }
+        best
+    }
+
+    /// Brings candidate `j` into the support (appending a Cholesky row), first swapping out
+    /// support members along zero-curvature directions while its pivot is zero.
+    fn enter(&mut self, data: &Data<'_>, j: usize) -> Result<(), SolveError> {
+        let n = data.n;
+        let qjj = data.qt(j, j);
+        loop {
+            let k = self.support.len();
+            self.col.clear();
+            self.col.extend(self.support.iter().map(|&i| data.qt(i, j)));
+            forward(&self.l, n, k, &mut self.col);
+            let pivot2 = qjj - self.col.iter().map(|x| x * x).sum::<f64>();
+            if pivot2 > PIVOT_TOL * qjj {
+                let row = k * n;
+                self.l[row..row + k].copy_from_slice(&self.col);
+                self.l[row + k] = pivot2.sqrt();
+                self.support.push(j);
+                self.in_support[j] = true;
+                return Ok(());
+            }
+            // Zero curvature: d_F = -Qt_FF^{-1} Qt_Fj, d_j = 1 keeps Qt d = 0 and decreases
+            // the objective at rate (g_j - nu); follow it until a support weight hits zero.
+            backward(&self.l, n, k, &mut self.col);
+            let mut blocking: Option<(usize, f64)> = None;
+            for m in 0..k {
+                let d = -self.col[m];
+                if d < 0.0 {
+                    let t = self.w[self.support[m]] / -d;
+                    if blocking.is_none_or(|(_, best)| t < best) {
+                        blocking = Some((m, t));
+                    }
+                }
+            }
+            let Some((p, t)) = blocking else {
+                return Err(not_converged(SolveStatus::NumericalError, 0));
+            };
+            for m in 0..k {
+                let i = self.support[m];
+                self.w[i] = (self.w[i] - t * self.col[m]).max(0.0);
+            }
+            self.w[j] += t;
+            self.w[self.support[p]] = 0.0;
+            self.remove(p, n);
+        }
+    }
+
+    /// Removes support position `p`, downdating the factor in place.
+    fn remove(&mut self, p: usize, n: usize) {
+        let k = self.support.len();
+        let l = &mut self.l;
+        // The removed column below the diagonal becomes a rank-one update of the trailing block.
+        self.col.clear();
+        self.col.extend((p + 1..k).map(|r| l[r * n + p]));
+        for r in (p + 1)..k {
+            let (src, dst) = (r * n, (r - 1) * n);
+            for c in 0..p {
+                l[dst + c] = l[src + c];
+            }
+            for c in (p + 1)..=r {
+                l[dst + c - 1] = l[src + c];
+            }
+        }
+        // Rank-one update of rows/cols p..k-1 (new numbering) with x = col.
+        let x = &mut self.col;
+        let m = k - 1;
+        for c in p..m {
+            let xc = x[c - p];
+            let lcc = l[c * n + c];
+            let r = lcc.hypot(xc);
+            let (cos, sin) = (r / lcc, xc / lcc);
+            l[c * n + c] = r;
+            for i in (c + 1)..m {
+                let lic = (l[i * n + c] + sin * x[i - p]) / cos;
+                x[i - p] = cos * x[i - p] - sin * lic;
+                l[i * n + c] = lic;
+            }
+        }
+        let i = self.support.remove(p);
+        self.in_support[i] = false;
+    }
+}
+
+fn not_converged(status: SolveStatus, iterations: usize) -> SolveError {
+    SolveError::NotConverged {
+        backend: "native",
+        status,
+        iterations,
+    }
+}
+
+/// Solves `L y = b` in place (L lower, row stride `n`, size `k`).
+fn forward(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
+    for r in 0..k {
+        let row = &l[r * n..r * n + r];
+        let s: f64 = row.iter().zip(&b[..r]).map(|(a, y)| a * y).sum();
+        b[r] = (b[r] - s) / l[r * n + r];
+    }
+}
+
+/// Solves `L' x = y` in place.
+fn backward(l: &[f64], n: usize, k: usize, y: &mut [f64]) {
+    for r in (0..k).rev() {
+        let xr = y[r] / l[r * n + r];
+        y[r] = xr;
+        let row = &l[r * n..r * n + r];
+        for (yc, lrc) in y[..r].iter_mut().zip(row) {
+            *yc -= lrc * xr;
+        }
+    }
+}
+
+/// Solves `L L' x = b` in place.
+fn cholesky_solve(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
+    forward(l, n, k, b);
+    backward(l, n, k, b);
+}

@@ -1,0 +1,206 @@
+//! Simple matching coefficients between token sequences: `S_ij` is the fraction of positions
+//! where candidates `i` and `j` carry the same token.
+//!
+//! `S` is the mean over positions of one-hot Gram matrices, hence positive semidefinite with
+//! unit diagonal: a valid correlation matrix for `Sigma = U S U`.
+//!
+//! During decoding every candidate is a parent beam followed by one new transition, so the
+//! match count of two children is their parents' count plus the matches in the new tokens.
+//! [`SimilarityTracker`] keeps the integer counts and updates them in `O(N^2 d)` per step
+//! instead of rebuilding in `O(N^2 L)`.
+
+use crate::SimilarityError;
+use ndarray::Array2;
+
+/// The simple matching matrix of equal-length sequences, built from scratch in `O(N^2 L)`.
+///
+/// With `L = 0` every entry is 1 by convention: empty sequences are indistinguishable. This
+/// is also the state of a fresh [`SimilarityTracker`].
+pub fn smc_matrix(sequences: &[&[u32]]) -> Result<Array2<f64>, SimilarityError> {
+    let n = sequences.len();
+    let len = common_len(sequences.iter().map(|s| s.len())).map_err(|(index, len, expected)| {
+        SimilarityError::RaggedSequences {
+            index,
+            len,
+            expected,
+        }
+    })?;
+    if len == 0 {
+        return Ok(Array2::ones((n, n)));
+    }
+    let scale = 1.0 / len as f64;
+    let mut s = Array2::ones((n, n));
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let matches = count_equal(sequences[i], sequences[j]);
+            let v = matches as f64 * scale;
+            s[[i, j]] = v;
+            s[[j, i]] = v;
+        }
+    }
+    Ok(s)
+}
+
+fn count_equal(a: &[u32], b: &[u32]) -> u32 {
+    a.iter().zip(b).map(|(x, y)| u32::from(x == y)).sum()
+}
+
+/// `Ok(common length)` or `Err((index, len, expected))` for the first item that differs.
+fn common_len(mut lens: impl Iterator<Item = usize>) -> Result<usize, (usize, usize, usize)> {
+    let Some(expected) = lens.next() else {
+        return Ok(0);
+    };
+    match lens.enumerate().find(|(_, l)| *l != expected) {
+        Some((i, len)) => Err((i + 1, len, expected)),
+        None => Ok(expected),
+    }
+}
+
+/// Incremental simple matching over a population of equal-length sequences that grow by
+/// extension of parents (decoding) and are re-selected (pruning).
+///
+/// Only the pairwise match counts are stored, never the sequences themselves.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimilarityTracker {
+    rows: usize,
+    length: usize,
+    /// Row-major `rows x rows` match counts.
+    counts: Vec<u32>,
+    /// Next state, swapped in after an update (avoids reallocating every step).
+    next: Vec<u32>,
+    /// New tokens, position-major (`d x rows`), so the inner loop runs over candidates.
+    tokens: Vec<u32>,
+}
+
+impl SimilarityTracker {
+    /// `rows` empty sequences; their similarity is all ones by convention (see [`smc_matrix`]).
+    pub fn new(rows: usize) -> Self {
+        Self {
+            rows,
+            length: 0,
+            counts: vec![0; rows * rows],
+            next: Vec::new(),
+            tokens: Vec::new(),
+        }
+    }
+
+    /// Tracks existing sequences (e.g. a shared context prefix), from scratch.
+    pub fn from_sequences(sequences: &[&[u32]]) -> Result<Self, SimilarityError> {
+        let mut t = Self::new(1);
+        let parents = vec![0; sequences.len()];
+        t.extend(&parents, sequences)?;
+        Ok(t)
+    }
+
+    /// Replaces the population by children: child `i` is sequence `parents[i]` followed by
+    /// `new_tokens[i]`; all blocks have one length `d`. Costs `O(N^2 d)`.
+    pub fn extend(
+        &mut self,
+        parents: &[usize],
+        new_tokens: &[&[u32]],
+    ) -> Result<(), SimilarityError> {
+        if parents.len() != new_tokens.len() {
+            return Err(SimilarityError::ChildCountMismatch {
+                parents: parents.len(),
+                tokens: new_tokens.len(),
+            });
+        }
+        self.check_parents(parents)?;
+        let d =
+            common_len(new_tokens.iter().map(|t| t.len())).map_err(|(index, len, expected)| {
+                SimilarityError::RaggedExtension {
+                    index,
+                    len,
+                    expected,
+                }
+            })?;
+        let m = parents.len();
+        self.tokens.clear();
+        self.tokens.resize(d * m, 0);
+        for (i, block) in new_tokens.iter().enumerate() {
+            for (k, &tok) in block.iter().enumerate() {
+                self.tokens[k * m + i] = tok;
+            }
+        }
+        self.gather(parents);
+        for i in 0..m {
+            let row = &mut self.next[i * m..(i + 1) * m];
+            for k in 0..d {
+                let pos = &self.tokens[k * m..(k + 1) * m];
+                let ti = pos[i];
+                for (c, &tj) in row.iter_mut().zip(pos) {
+                    *c += u32::from(tj == ti);
+                }
+            }
+        }
+        std::mem::swap(&mut self.counts, &mut self.next);
+        self.rows = m;
+        self.length += d;
+        Ok(())
+    }
+
+    /// Re-selects rows without adding tokens: row `i` becomes old row `parents[i]`
+    /// (rows may repeat, as PBS samples with replacement).
+    pub fn reorder(&mut self, parents: &[usize]) -> Result<(), SimilarityError> {
+        self.check_parents(parents)?;
+        self.gather(parents);
+        std::mem::swap(&mut self.counts, &mut self.next);
+        self.rows = parents.len();
+        Ok(())
+    }
+
+    /// The similarity matrix `S = counts / L` (all ones while `L = 0`).
+    pub fn matrix(&self) -> Array2<f64> {
+        let n = self.rows;
+        if self.length == 0 {
+            return Array2::ones((n, n));
+        }
+        let scale = 1.0 / self.length as f64;
+        Array2::from_shape_fn((n, n), |(i, j)| self.counts[i * n + j] as f64 * scale)
+    }
+
+    /// Number of matching positions of rows `i` and `j`.
+    pub fn matches(&self, i: usize, j: usize) -> u32 {
+        self.counts[i * self.rows + j]
+    }
+
+    /// Number of sequences `N`.
+    pub fn len(&self) -> usize {
+        self.rows
+    }
+
+    /// Whether no sequences are tracked.
+    pub fn is_empty(&self) -> bool {
+        self.rows == 0
+    }
+
+    /// The common length `L` of the tracked sequences.
+    pub fn common_length(&self) -> usize {
+        self.length
+    }
+
+    fn check_parents(&self, parents: &[usize]) -> Result<(), SimilarityError> {
+        match parents.iter().enumerate().find(|(_, &p)| p >= self.rows) {
+            Some((child, &parent)) => Err(SimilarityError::ParentOutOfRange {
+                child,
+                parent,
+                rows: self.rows,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// `next[i, j] = counts[parents[i], parents[j]]`.
+    fn gather(&mut self, parents: &[usize]) {
+        let (n, m) = (self.rows, parents.len());
+        self.next.clear();
+        self.next.resize(m * m, 0);
+        for (i, &pi) in parents.iter().enumerate() {
+            let src = &self.counts[pi * n..(pi + 1) * n];
+            let dst = &mut self.next[i * m..(i + 1) * m];
+            for (d, &pj) in dst.iter_mut().zip(parents) {
+                *d = src[pj];
+            }
+        }
+    }
+}
