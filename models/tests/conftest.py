@@ -35,3 +35,65 @@ def exported(tmp_path_factory, small_model):
         warnings.simplefilter("ignore")
         export_model(model, out, edges, name="small")
     return out
+
+
+def synthetic_episodes(n_episodes=6, length=60, obs_dim=3, act_dim=2, seed=0):
+    """Linear-Gaussian dynamics with a quadratic reward; every third episode ends in a termination."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    a_mat = 0.9 * np.eye(obs_dim) + 0.05 * rng.standard_normal((obs_dim, obs_dim))
+    b_mat = rng.standard_normal((obs_dim, act_dim))
+    episodes = []
+    for e in range(n_episodes):
+        t = length - 17 if e % 3 == 2 else length
+        obs = np.zeros((t + 1, obs_dim))
+        obs[0] = rng.standard_normal(obs_dim)
+        act = np.tanh(rng.standard_normal((t, act_dim)))
+        for i in range(t):
+            obs[i + 1] = a_mat @ obs[i] + 0.1 * b_mat @ act[i] + 0.05 * rng.standard_normal(obs_dim)
+        rew = -np.square(obs[1:]).sum(1) - 0.1 * np.square(act).sum(1)
+        term = np.zeros(t, bool)
+        trunc = np.zeros(t, bool)
+        (term if e % 3 == 2 else trunc)[-1] = True
+        episodes.append(dict(observations=obs.astype(np.float32), actions=act.astype(np.float32),
+                             rewards=rew.astype(np.float32), terminations=term, truncations=trunc))
+    return episodes
+
+
+def write_minari(root, episodes, name="pbs/synthetic/test-v0"):
+    """A Minari-layout dataset <root>/<namespace>/<env>/<name>-v<k>/data/main_data.hdf5 (h5py)."""
+    import json
+
+    import h5py
+
+    ds = Path(root) / name
+    (ds / "data").mkdir(parents=True, exist_ok=True)
+    with h5py.File(ds / "data" / "main_data.hdf5", "w") as f:
+        for i, ep in enumerate(episodes):
+            g = f.create_group(f"episode_{i}")
+            for k, v in ep.items():
+                g.create_dataset(k, data=v)
+    (ds / "metadata.json").write_text(json.dumps({"env_spec": json.dumps({"id": "Synthetic-v0"})}))
+    return ds
+
+
+def write_d4rl(path, episodes):
+    """The same episodes as one flat D4RL table (observations without the final row)."""
+    import h5py
+    import numpy as np
+
+    cat = lambda k: np.concatenate([ep[k] for ep in episodes])
+    with h5py.File(path, "w") as f:
+        f["observations"] = np.concatenate([ep["observations"][:-1] for ep in episodes])
+        f["actions"] = cat("actions")
+        f["rewards"] = cat("rewards")
+        f["terminals"] = cat("terminations")
+        f["timeouts"] = cat("truncations")
+    return Path(path)
+
+
+@pytest.fixture(scope="session")
+def synthetic_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("minari")
+    return write_minari(root, synthetic_episodes())

@@ -1,0 +1,74 @@
+"""Training: resumption reproduces an uninterrupted run exactly; the finished run exports."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from tt.train import PRESETS, TrainConfig, Trainer, schedule
+
+TINY = replace(PRESETS["cpu"], vocab_size=10, n_layer=1, n_head=2, n_embd=16, seq_len=3, batch_size=8,
+               epochs=3, steps_per_epoch=4, heldout_fraction=0.34, heldout_windows=16)
+
+
+def params(trainer):
+    return {k: v.clone() for k, v in trainer.model.state_dict().items()}
+
+
+def test_resume_reproduces_straight_run(synthetic_dataset, tmp_path):
+    straight = Trainer(synthetic_dataset, tmp_path / "a", TINY)
+    straight.run()
+    assert straight.step == 12 and len(straight.history) == 3
+
+    first = Trainer(synthetic_dataset, tmp_path / "b", TINY)
+    first.run(stop_after=6)  # mid-epoch: the data order and RNG states must survive
+    assert first.step == 6
+    del first
+    resumed = Trainer(synthetic_dataset, tmp_path / "b", TINY)
+    assert resumed.step == 6
+    resumed.run()
+    a, b = params(straight), params(resumed)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert straight.history == [dict(h, seconds=s["seconds"]) for h, s in zip(resumed.history, straight.history)]
+    # and the run did learn something: parameters moved from their initialisation
+    fresh = Trainer(synthetic_dataset, tmp_path / "c", TINY)
+    assert not torch.equal(params(fresh)["head.weight"], a["head.weight"])
+
+
+def test_checkpoint_with_other_settings_is_refused(synthetic_dataset, tmp_path):
+    Trainer(synthetic_dataset, tmp_path, TINY).run(stop_after=1)
+    with pytest.raises(RuntimeError, match="other settings"):
+        Trainer(synthetic_dataset, tmp_path, replace(TINY, lr=1e-3))
+
+
+def test_schedule_warmup_cosine_floor():
+    cfg = TrainConfig(warmup_epochs=1, decay_epochs=5)
+    lrs = [schedule(s, cfg, 10, 8) for s in range(80)]
+    assert lrs[0] == pytest.approx(0.1) and lrs[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(lrs[10:50], lrs[11:50]))
+    assert lrs[49] == pytest.approx(0.1, abs=2e-3) and min(lrs) >= 0.1 and lrs[79] == 0.1
+
+
+def test_weight_decay_groups_follow_tt(synthetic_dataset, tmp_path):
+    t = Trainer(synthetic_dataset, tmp_path, TINY)
+    names = {id(p): n for n, p in t.model.named_parameters()}
+    decay = {names[id(p)] for p in t.opt.param_groups[0]["params"]}
+    assert "head.weight" in decay and "blocks.0.attn.key.weight" in decay and "blocks.0.mlp.0.weight" in decay
+    assert not any(n.endswith("bias") or "ln" in n or n in ("tok_emb.weight", "pos_emb") for n in decay)
+    assert len(decay) + len(t.opt.param_groups[1]["params"]) == len(names)
+
+
+def test_finished_run_exports(synthetic_dataset, tmp_path):
+    t = Trainer(synthetic_dataset, tmp_path, TINY)
+    t.run()
+    meta = t.finish("synthetic-tiny", "Synthetic-v0")
+    on_disk = json.loads((tmp_path / "model.json").read_text())
+    assert on_disk["graphs"] == meta["graphs"]
+    assert on_disk["training"]["heldout_loss"] == t.history[-1]["heldout_loss"]
+    assert on_disk["dataset"]["transitions"] == t.n_transitions and len(on_disk["dataset"]["sha256"]) == 64
+    assert np.array_equal(np.array(on_disk["bin_edges"]), t.disc.edges.T)
+    assert on_disk["block_size"] == 3 * 7 - 1 and on_disk["env"] == "Synthetic-v0"
