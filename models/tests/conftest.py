@@ -74,7 +74,7 @@ def write_minari(root, episodes, name="pbs/synthetic/test-v0"):
             g = f.create_group(f"episode_{i}")
             for k, v in ep.items():
                 g.create_dataset(k, data=v)
-    (ds / "metadata.json").write_text(json.dumps({"env_spec": json.dumps({"id": "Synthetic-v0"})}))
+    (ds / "data" / "metadata.json").write_text(json.dumps({"env_spec": json.dumps({"id": "Synthetic-v0"})}))
     return ds
 
 

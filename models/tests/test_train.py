@@ -72,3 +72,15 @@ def test_finished_run_exports(synthetic_dataset, tmp_path):
     assert on_disk["dataset"]["transitions"] == t.n_transitions and len(on_disk["dataset"]["sha256"]) == 64
     assert np.array_equal(np.array(on_disk["bin_edges"]), t.disc.edges.T)
     assert on_disk["block_size"] == 3 * 7 - 1 and on_disk["env"] == "Synthetic-v0"
+
+
+def test_zero_width_value_bins_refused_unless_allowed(tmp_path):
+    from conftest import synthetic_episodes, write_minari
+    from tt.discretizer import ZeroWidthValueBin
+
+    # 40 episodes of 8 steps: 40 exact zeros (R at each episode end) fill whole value bins
+    ds = write_minari(tmp_path / "minari", synthetic_episodes(n_episodes=40, length=8))
+    with pytest.raises(ZeroWidthValueBin, match="allow-zero-width-value-bins"):
+        Trainer(ds, tmp_path / "a", TINY)
+    t = Trainer(ds, tmp_path / "b", replace(TINY, check_value_bins=False))
+    assert np.any(np.diff(t.disc.edges[:, -1]) == 0)

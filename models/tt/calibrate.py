@@ -80,9 +80,14 @@ def fit_temperature(logits: np.ndarray, labels: np.ndarray, lo: float = 0.05, hi
 
 
 def calibrate_head(logits: np.ndarray, labels: np.ndarray) -> dict:
-    t = fit_temperature(logits, labels)
+    lo, hi = 0.05, 20.0
+    t = fit_temperature(logits, labels, lo, hi)
+    at_bound = not lo * 1.001 < t < hi * 0.999
+    if at_bound:
+        log.warning("temperature %.3g is at the search bound [%g, %g]: the head is far from calibrated", t, lo, hi)
     return {
         "temperature": t,
+        "at_bound": at_bound,
         "n": int(len(labels)),
         "nll_before": nll(logits, labels),
         "nll_after": nll(logits, labels, t),
@@ -116,7 +121,8 @@ def main(argv=None) -> int:
     p.add_argument("--dataset", type=Path, required=True, help="the dataset the model was trained on")
     p.add_argument("--max-windows", type=int, default=4096, help="held-out windows used (evenly spaced)")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(message)s")
+    logging.getLogger("tt").setLevel(logging.INFO)
     blob = torch.load(str(args.model / "state.pt"), map_location="cpu", weights_only=False)
     training = blob.get("training")
     if not training or "heldout_episodes" not in training:

@@ -70,7 +70,8 @@ class QuantileDiscretizer:
         widths = np.diff(self.edges[:, -1])
         if np.any(widths == 0):
             raise ZeroWidthValueBin(
-                f"value column has {int((widths == 0).sum())} zero-width bins: rebin for sparse reward tasks"
+                f"value column has {int((widths == 0).sum())} zero-width bins: rebin for sparse reward tasks "
+                "(more data or fewer bins; tt.train --allow-zero-width-value-bins accepts them)"
             )
 
     @property
@@ -89,9 +90,10 @@ class QuantileDiscretizer:
         edges = self._cols(x, dims)
         if not np.all(np.isfinite(x)):
             raise DiscretizerError("cannot discretize non-finite values")
-        ge = x[..., None, :] >= edges  # [..., V+1, D]
-        count = ge.sum(axis=-2)  # edges are sorted, so #(edges <= x) - 1 is the largest such i
-        return np.clip(count - 1, 0, self.vocab_size - 1).astype(np.int64)
+        # edges are sorted, so #(edges <= x) - 1 is the largest i with x >= edge_i
+        flat = x.reshape(-1, edges.shape[1])
+        count = np.stack([np.searchsorted(edges[:, d], flat[:, d], side="right") for d in range(flat.shape[1])], -1)
+        return np.clip(count - 1, 0, self.vocab_size - 1).astype(np.int64).reshape(x.shape)
 
     def midpoints(self, dims=None) -> np.ndarray:
         """[V, D'] bin midpoints: what a token reconstructs to."""

@@ -66,6 +66,7 @@ class TrainConfig:
     decay_epochs: float | None = 20.0  # TT: cosine over 20 epochs of tokens; None: the whole run
     heldout_fraction: float = 0.05
     heldout_windows: int | None = None  # None: every held-out window
+    check_value_bins: bool = True  # refuse zero-width value bins (TT's sparse-reward error)
     seed: int = 0
 
 
@@ -153,7 +154,8 @@ class Trainer:
             self.disc = QuantileDiscretizer(np.asarray(self.ckpt["bin_edges"]).T)
             train_idx, held_idx = (np.asarray(self.ckpt[k]) for k in ("train_episodes", "heldout_episodes"))
         else:
-            self.disc = fit_discretizer(episodes, cfg.vocab_size, cfg.discount, cfg.penalty)
+            self.disc = fit_discretizer(episodes, cfg.vocab_size, cfg.discount, cfg.penalty,
+                                        check_value_bins=cfg.check_value_bins)
             train_idx, held_idx = split_episodes(len(episodes), cfg.heldout_fraction, cfg.seed)
         self.train_idx, self.held_idx = train_idx, held_idx
         self.n_transitions = sum(len(ep["rewards"]) for ep in episodes)
@@ -295,7 +297,7 @@ class Trainer:
 
 def env_id_of(dataset: Path) -> str | None:
     """The env id recorded in a Minari dataset's metadata.json, if there is one."""
-    for meta in (dataset / "metadata.json", dataset.parent / "metadata.json", dataset.parent.parent / "metadata.json"):
+    for meta in (dataset / "data" / "metadata.json", dataset / "metadata.json", dataset.parent / "metadata.json"):
         if meta.is_file():
             spec = json.loads(meta.read_text()).get("env_spec")
             if isinstance(spec, str):
@@ -320,8 +322,11 @@ def main(argv=None) -> int:
     p.add_argument("--name", help="model name for model.json (default: dataset folder + preset)")
     p.add_argument("--env", help="env id for model.json (default: from the Minari metadata)")
     p.add_argument("--no-export", action="store_true")
+    p.add_argument("--allow-zero-width-value-bins", action="store_true",
+                   help="train although the value column has zero-width bins (small or sparse-reward data)")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(message)s")
+    logging.getLogger("tt").setLevel(logging.INFO)
     if args.threads:
         torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("epochs", args.epochs), ("steps_per_epoch", args.steps_per_epoch),
@@ -329,11 +334,14 @@ def main(argv=None) -> int:
     for k, v in overrides.items():
         if v < 1:
             p.error(f"--{k.replace('_', '-')} must be >= 1, got {v}")
+    if args.allow_zero_width_value_bins:
+        overrides["check_value_bins"] = False
     cfg = replace(PRESETS[args.config], seed=args.seed, **overrides)
     trainer = Trainer(args.dataset, args.out, cfg, args.device)
     trainer.run(args.stop_after)
     if trainer.finished:
-        name = args.name or f"{args.dataset.name}-{args.config}"
+        stem = f"{args.dataset.parent.name}-{args.dataset.name}" if args.dataset.is_dir() else args.dataset.stem
+        name = args.name or f"{stem}-{args.config}"
         trainer.finish(name, args.env or env_id_of(args.dataset), export=not args.no_export)
         log.info("done: %s", args.out)
     return 0
