@@ -46,7 +46,7 @@ def synthetic_episodes(n_episodes=6, length=60, obs_dim=3, act_dim=2, seed=0):
     b_mat = rng.standard_normal((obs_dim, act_dim))
     episodes = []
     for e in range(n_episodes):
-        t = length - 17 if e % 3 == 2 else length
+        t = max(1, length - 17) if e % 3 == 2 else length
         obs = np.zeros((t + 1, obs_dim))
         obs[0] = rng.standard_normal(obs_dim)
         act = np.tanh(rng.standard_normal((t, act_dim)))
