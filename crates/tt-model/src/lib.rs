@@ -1,11 +1,22 @@
-//! The model side of the framework: the Trajectory Transformer's token layout, and the
-//! [`SequenceModel`] trait every decoder plans with.
+//! The model side of the framework: the Trajectory Transformer's token layout, discretizer and
+//! metadata, the [`SequenceModel`] trait every decoder plans with, and its ONNX Runtime
+//! implementation [`OnnxModel`] (exact KV cache, TT's context cropping).
 //!
 //! The exported-model contract is `docs/model-format.md`.
 
+mod crop;
+mod discretizer;
 mod layout;
+mod metadata;
 mod model;
+mod onnx;
+mod softmax;
 pub mod testing;
 
+pub use crop::window_start;
+pub use discretizer::{Discretizer, DiscretizerError};
 pub use layout::Layout;
-pub use model::{Logits, ModelError, SequenceModel, Token};
+pub use metadata::{GraphFile, Graphs, ModelMetadata, Temperatures, FORMAT_VERSION};
+pub use model::{Logits, ModelError, ModelTimings, SequenceModel, Token};
+pub use onnx::{OnnxModel, OnnxOptions, RefillStrategy};
+pub use softmax::{log_softmax, softmax, softmax_into};

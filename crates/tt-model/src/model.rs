@@ -1,5 +1,6 @@
 use crate::Layout;
 use ndarray::Array2;
+use std::time::Duration;
 
 /// A raw token: a bin index `0..V-1`, or `V` for stop.
 pub type Token = u32;
@@ -57,8 +58,12 @@ pub trait SequenceModel {
 
     /// Starts decoding `rows` beams that all begin with `prefix`, windows cropped to at most
     /// `max_window` tokens. Returns the next-token logits after the prefix, `[rows, V + 1]`.
-    fn begin(&mut self, prefix: &[Token], rows: usize, max_window: usize)
-        -> Result<Logits, ModelError>;
+    fn begin(
+        &mut self,
+        prefix: &[Token],
+        rows: usize,
+        max_window: usize,
+    ) -> Result<Logits, ModelError>;
 
     /// Appends one token to every beam (`tokens.len() == rows`) and returns the next-token
     /// logits, `[rows, V + 1]`.
@@ -73,4 +78,40 @@ pub trait SequenceModel {
 
     /// The full (uncropped) token history of beam `row`.
     fn history(&self, row: usize) -> &[Token];
+
+    /// Cumulative work counters since the model was created or last reset, for diagnostics.
+    /// Models that do not measure themselves report zeros.
+    fn timings(&self) -> ModelTimings {
+        ModelTimings::default()
+    }
+}
+
+/// Where a model's time went: inside the inference runtime versus host-side bookkeeping (cache
+/// copies, deduplication, logits extraction), and how much work the cache saved.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModelTimings {
+    /// Wall time inside the inference runtime.
+    pub runtime: Duration,
+    /// Wall time of `begin`/`step`/`reorder` outside the runtime.
+    pub host: Duration,
+    /// Full-window forward passes run (each crop re-fill or `begin` runs at least one).
+    pub prefill_runs: u64,
+    /// One-token cached steps run.
+    pub decode_runs: u64,
+    /// Cache re-fills caused by TT's context cropping.
+    pub refills: u64,
+    /// Token positions computed by forward passes (rows x window length, summed).
+    pub prefill_tokens: u64,
+    /// Rows computed by cached steps (after deduplication), summed.
+    pub decode_rows: u64,
+    /// Rows requested by callers in `step`, summed (compare with `decode_rows` to see the
+    /// saving of deduplication).
+    pub requested_rows: u64,
+}
+
+impl ModelTimings {
+    /// Total wall time (runtime + host).
+    pub fn total(&self) -> Duration {
+        self.runtime + self.host
+    }
 }

@@ -1,0 +1,65 @@
+//! Locating, checksumming and hashing the files of an exported model.
+
+use crate::metadata::{load_err, ModelMetadata};
+use crate::ModelError;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+/// The bytes of one graph file, read once for both checksum and session creation.
+pub(crate) struct GraphBytes {
+    pub path: PathBuf,
+    pub bytes: Vec<u8>,
+}
+
+fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Reads a graph file named by the metadata; with `verify`, checks it against the recorded
+/// SHA-256 so that a truncated or swapped file is reported as such, not as a runtime failure.
+pub(crate) fn read_graph(
+    dir: &Path,
+    file: &crate::metadata::GraphFile,
+    verify: bool,
+) -> Result<GraphBytes, ModelError> {
+    let path = dir.join(&file.file);
+    let bytes = std::fs::read(&path).map_err(|e| load_err(&path, e.to_string()))?;
+    if verify {
+        if let Some(want) = &file.sha256 {
+            let got = hex(&Sha256::digest(&bytes));
+            if !got.eq_ignore_ascii_case(want) {
+                return Err(load_err(
+                    &path,
+                    format!("sha256 is {got}, but model.json (graphs.*.sha256) records {want}: the file is corrupt or from another export"),
+                ));
+            }
+        }
+    }
+    Ok(GraphBytes { path, bytes })
+}
+
+/// The provenance hash of a model: SHA-256 over `model.json` and both graphs, each preceded by
+/// its role and length, so that any change to weights or metadata changes the hash.
+pub(crate) fn model_hash(meta_bytes: &[u8], prefill: &GraphBytes, decode: &GraphBytes) -> String {
+    let mut h = Sha256::new();
+    for (role, bytes) in [
+        ("model.json", meta_bytes),
+        ("prefill", &prefill.bytes[..]),
+        ("decode", &decode.bytes[..]),
+    ] {
+        h.update(role.as_bytes());
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(bytes);
+    }
+    hex(&h.finalize())
+}
+
+/// Reads `dir/model.json`, returning its bytes and parsed contents.
+pub(crate) fn read_metadata(dir: &Path) -> Result<(Vec<u8>, ModelMetadata), ModelError> {
+    let path = dir.join("model.json");
+    let bytes = std::fs::read(&path).map_err(|e| load_err(&path, e.to_string()))?;
+    let text =
+        std::str::from_utf8(&bytes).map_err(|e| load_err(&path, format!("not UTF-8: {e}")))?;
+    let meta = ModelMetadata::parse(text, &path)?;
+    Ok((bytes, meta))
+}

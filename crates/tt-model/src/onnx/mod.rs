@@ -1,0 +1,541 @@
+//! The ONNX Runtime implementation of [`SequenceModel`]: an exact KV cache over the exported
+//! prefill/decode graph pair, with TT's context cropping.
+//!
+//! Beams are kept as *slots*: distinct beam states, each with one cache row. Several rows of
+//! the batch may point at the same slot (after `reorder` with duplicates, or when siblings
+//! sample the same token), so duplicates are never computed twice and `reorder` copies nothing;
+//! the cache is gathered lazily, only when the next step needs a different set of slots.
+
+mod env;
+mod files;
+mod graph;
+mod kv;
+mod refill;
+mod run;
+
+pub use refill::RefillStrategy;
+
+use crate::crop::window_start;
+use crate::metadata::{load_err, ModelMetadata};
+use crate::{Layout, Logits, ModelError, ModelTimings, SequenceModel, Token};
+use kv::{KvCache, KvDims};
+use ndarray::Array2;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How to run an exported model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnnxOptions {
+    /// Threads ONNX Runtime may use inside one operator. 2 was ~2x faster than 1 on an idle
+    /// 2-core machine; with several processes per machine, 1 each can be better.
+    pub intra_threads: usize,
+    /// How cache re-fills after a crop are computed.
+    pub refill: RefillStrategy,
+    /// Compute identical beams (same history) once. Exact: identical inputs, identical logits.
+    pub deduplicate: bool,
+    /// Check the graphs against the SHA-256 sums recorded in `model.json`.
+    pub verify_checksums: bool,
+}
+
+impl Default for OnnxOptions {
+    fn default() -> Self {
+        Self {
+            intra_threads: 2,
+            refill: RefillStrategy::default(),
+            deduplicate: true,
+            verify_checksums: true,
+        }
+    }
+}
+
+/// Decoding state of the current batch.
+struct Beams {
+    max_window: usize,
+    /// Start of the current window in every history (all beams have the same length).
+    start: usize,
+    /// Full history of each slot.
+    slot_hist: Vec<Vec<Token>>,
+    /// Slot of each row.
+    row_slot: Vec<usize>,
+    /// One cache row per slot, positions `0..len-start` filled (`None` after a failed call).
+    cache: Option<KvCache>,
+}
+
+/// A Trajectory Transformer exported to ONNX (`docs/model-format.md`), run by ONNX Runtime.
+pub struct OnnxModel {
+    meta: ModelMetadata,
+    dir: PathBuf,
+    hash: String,
+    options: OnnxOptions,
+    dims: KvDims,
+    prefill: Session,
+    decode: Session,
+    beams: Option<Beams>,
+    timings: ModelTimings,
+}
+
+impl std::fmt::Debug for OnnxModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxModel")
+            .field("name", &self.meta.name)
+            .field("dir", &self.dir)
+            .field("hash", &self.hash)
+            .field("options", &self.options)
+            .finish()
+    }
+}
+
+fn session(bytes: &[u8], path: &Path, threads: usize) -> Result<Session, ModelError> {
+    let env = env::environment()?;
+    let fail =
+        |e: &dyn std::fmt::Display| load_err(path, format!("ONNX Runtime rejected the graph: {e}"));
+    Session::builder(env)
+        .map_err(|e| fail(&e))?
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .map_err(|e| fail(&e))?
+        .with_intra_threads(threads)
+        .map_err(|e| fail(&e))?
+        .commit_from_memory(bytes)
+        .map_err(|e| fail(&e))
+}
+
+impl OnnxModel {
+    /// Loads `dir` (`model.json`, `prefill.onnx`, `decode.onnx`), checks the metadata against
+    /// the graphs' signatures and against one probe run of each graph, and hashes the files.
+    pub fn load(dir: impl AsRef<Path>, options: OnnxOptions) -> Result<Self, ModelError> {
+        let dir = dir.as_ref().to_path_buf();
+        if options.intra_threads == 0 {
+            return Err(ModelError::InvalidCall(
+                "OnnxOptions::intra_threads must be >= 1".into(),
+            ));
+        }
+        let (meta_bytes, meta) = files::read_metadata(&dir)?;
+        let pre = files::read_graph(&dir, &meta.graphs.prefill, options.verify_checksums)?;
+        let dec = files::read_graph(&dir, &meta.graphs.decode, options.verify_checksums)?;
+        let hash = files::model_hash(&meta_bytes, &pre, &dec);
+        let prefill = session(&pre.bytes, &pre.path, options.intra_threads)?;
+        let decode = session(&dec.bytes, &dec.path, options.intra_threads)?;
+        let (i, o) = graph::prefill_ports(&meta);
+        graph::check_signature(&prefill, &pre.path, &i, &o)?;
+        let (i, o) = graph::decode_ports(&meta);
+        graph::check_signature(&decode, &dec.path, &i, &o)?;
+        let dims = KvDims {
+            layers: meta.n_layer,
+            heads: meta.n_head,
+            head_dim: meta.head_dim(),
+        };
+        let mut model = Self {
+            meta,
+            dir,
+            hash,
+            options,
+            dims,
+            prefill,
+            decode,
+            beams: None,
+            timings: ModelTimings::default(),
+        };
+        model.probe(&pre.path)?;
+        model.timings = ModelTimings::default();
+        tracing::debug!(name = %model.meta.name, hash = %model.hash, "loaded ONNX model");
+        Ok(model)
+    }
+
+    /// Runs both graphs on a two-token window: catches metadata that disagrees with dynamic
+    /// axes, and a prefill/decode pair that do not compute the same function.
+    fn probe(&mut self, path: &Path) -> Result<(), ModelError> {
+        let window: [Token; 2] = [0, 0];
+        let v = self.meta.vocab_size;
+        let wrap = |e: ModelError| load_err(path, format!("probe run failed: {e}"));
+        let (full, _) = run::prefill(
+            &mut self.prefill,
+            &mut self.timings,
+            self.dims,
+            v,
+            &[&window],
+            2,
+        )
+        .map_err(wrap)?;
+        let (_, head) = run::prefill(
+            &mut self.prefill,
+            &mut self.timings,
+            self.dims,
+            v,
+            &[&window[..1]],
+            2,
+        )
+        .map_err(wrap)?;
+        let (step, _) = run::decode(
+            &mut self.decode,
+            &mut self.timings,
+            self.dims,
+            v,
+            head,
+            &window[1..],
+        )
+        .map_err(wrap)?;
+        let diff = full
+            .iter()
+            .zip(step.iter())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        if diff.is_nan() || diff > 1e-3 {
+            return Err(load_err(
+                path,
+                format!("prefill and decode graphs disagree on a probe window (max |diff| {diff}): not one export"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The metadata read from `model.json`.
+    pub fn metadata(&self) -> &ModelMetadata {
+        &self.meta
+    }
+
+    /// SHA-256 over `model.json` and both graphs, recorded with results for provenance.
+    pub fn model_hash(&self) -> &str {
+        &self.hash
+    }
+
+    /// The directory the model was loaded from.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The options the model runs with.
+    pub fn options(&self) -> &OnnxOptions {
+        &self.options
+    }
+
+    /// Changes how re-fills are computed (all strategies are exact; benchmarks compare them).
+    pub fn set_refill_strategy(&mut self, strategy: RefillStrategy) {
+        self.options.refill = strategy;
+    }
+
+    /// Turns deduplication of identical beams on or off (exact either way).
+    pub fn set_deduplicate(&mut self, on: bool) {
+        self.options.deduplicate = on;
+    }
+
+    /// Zeroes the counters reported by [`SequenceModel::timings`].
+    pub fn reset_timings(&mut self) {
+        self.timings = ModelTimings::default();
+    }
+
+    /// Full-window forward pass without any cache: next-token logits at every position of each
+    /// window, `[W][T][V+1]`. This is TT's own way of computing logits, the reference the cached
+    /// path is tested against. Windows must have equal lengths `<= block_size`.
+    pub fn forward_windows(
+        &mut self,
+        windows: &[&[Token]],
+    ) -> Result<Vec<Array2<f32>>, ModelError> {
+        let Some(first) = windows.first() else {
+            return Ok(Vec::new());
+        };
+        let t = first.len();
+        if t == 0 || t > self.meta.block_size || windows.iter().any(|w| w.len() != t) {
+            return Err(ModelError::InvalidCall(format!(
+                "forward_windows needs equal, non-empty window lengths <= block_size {}",
+                self.meta.block_size
+            )));
+        }
+        for (row, w) in windows.iter().enumerate() {
+            self.check_tokens(row, w)?;
+        }
+        let v1 = self.meta.vocab_size + 1;
+        let mut flat = Vec::with_capacity(windows.len() * t);
+        for w in windows {
+            flat.extend(w.iter().map(|&x| i64::from(x)));
+        }
+        let tokens = ort::value::Tensor::from_array((vec![windows.len() as i64, t as i64], flat))
+            .map_err(|e| kv::runtime("creating the prefill input", e))?;
+        let started = Instant::now();
+        let out = self
+            .prefill
+            .run(ort::inputs!["tokens" => tokens])
+            .map_err(|e| kv::runtime("prefill", e))?;
+        self.timings.runtime += started.elapsed();
+        self.timings.prefill_runs += 1;
+        self.timings.prefill_tokens += (windows.len() * t) as u64;
+        let (shape, data) = out["logits"]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| kv::runtime("reading prefill logits", e))?;
+        if shape[..] != [windows.len() as i64, t as i64, v1 as i64] {
+            return Err(ModelError::Runtime(format!(
+                "prefill logits have shape {:?}",
+                &shape[..]
+            )));
+        }
+        let per = t * v1;
+        let mut result = Vec::with_capacity(windows.len());
+        for r in 0..windows.len() {
+            let a = Array2::from_shape_vec((t, v1), data[r * per..(r + 1) * per].to_vec())
+                .map_err(|e| kv::runtime("prefill logits", e))?;
+            check_finite(&a)?;
+            result.push(a);
+        }
+        Ok(result)
+    }
+
+    fn check_tokens(&self, row: usize, tokens: &[Token]) -> Result<(), ModelError> {
+        let max = self.meta.vocab_size as Token;
+        match tokens.iter().find(|&&t| t > max) {
+            Some(&token) => Err(ModelError::TokenOutOfRange { row, token, max }),
+            None => Ok(()),
+        }
+    }
+
+    fn finish(&mut self, called: Instant, runtime_before: std::time::Duration) {
+        let spent = called.elapsed();
+        let in_runtime = self.timings.runtime - runtime_before;
+        self.timings.host += spent.saturating_sub(in_runtime);
+    }
+}
+
+fn check_finite(logits: &Array2<f32>) -> Result<(), ModelError> {
+    for (row, r) in logits.outer_iter().enumerate() {
+        if let Some(column) = r.iter().position(|x| !x.is_finite()) {
+            return Err(ModelError::NonFiniteLogits { row, column });
+        }
+    }
+    Ok(())
+}
+
+/// Rows of `per_slot` picked by `row_slot`.
+fn expand(per_slot: &Array2<f32>, row_slot: &[usize]) -> Logits {
+    let mut out = Array2::zeros((row_slot.len(), per_slot.ncols()));
+    for (mut dst, &s) in out.outer_iter_mut().zip(row_slot) {
+        dst.assign(&per_slot.row(s));
+    }
+    out
+}
+
+impl SequenceModel for OnnxModel {
+    fn layout(&self) -> Layout {
+        self.meta.layout()
+    }
+
+    fn begin(
+        &mut self,
+        prefix: &[Token],
+        rows: usize,
+        max_window: usize,
+    ) -> Result<Logits, ModelError> {
+        let called = Instant::now();
+        let before = self.timings.runtime;
+        let d = self.meta.transition_dim;
+        if prefix.is_empty() || rows == 0 {
+            return Err(ModelError::InvalidCall(format!(
+                "begin needs a non-empty prefix and rows >= 1 (got {} tokens, {rows} rows)",
+                prefix.len()
+            )));
+        }
+        if max_window < d || max_window > self.meta.block_size {
+            return Err(ModelError::InvalidCall(format!(
+                "max_window {max_window} must be between one transition ({d}) and block_size {}",
+                self.meta.block_size
+            )));
+        }
+        self.check_tokens(0, prefix)?;
+        self.beams = None;
+        let start = window_start(prefix.len(), max_window, d);
+        let window = &prefix[start..];
+        let (logits, cache) = run::prefill(
+            &mut self.prefill,
+            &mut self.timings,
+            self.dims,
+            self.meta.vocab_size,
+            &[window],
+            max_window,
+        )?;
+        check_finite(&logits)?;
+        self.beams = Some(Beams {
+            max_window,
+            start,
+            slot_hist: vec![prefix.to_vec()],
+            row_slot: vec![0; rows],
+            cache: Some(cache),
+        });
+        let out = expand(&logits, &vec![0; rows]);
+        self.finish(called, before);
+        Ok(out)
+    }
+
+    fn step(&mut self, tokens: &[Token]) -> Result<Logits, ModelError> {
+        let called = Instant::now();
+        let before = self.timings.runtime;
+        let rows = self.rows();
+        let beams = self
+            .beams
+            .as_mut()
+            .ok_or_else(|| ModelError::InvalidCall("step before begin".into()))?;
+        if tokens.len() != rows {
+            return Err(ModelError::InvalidCall(format!(
+                "step got {} tokens for {rows} rows",
+                tokens.len()
+            )));
+        }
+        let max = self.meta.vocab_size as Token;
+        if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
+            return Err(ModelError::TokenOutOfRange { row, token, max });
+        }
+        self.timings.requested_rows += rows as u64;
+
+        // Distinct (parent slot, token) pairs become the new slots.
+        let mut parents = Vec::with_capacity(rows);
+        let mut new_tokens = Vec::with_capacity(rows);
+        let mut row_slot = Vec::with_capacity(rows);
+        if self.options.deduplicate {
+            let mut seen: HashMap<(usize, Token), usize> = HashMap::with_capacity(rows);
+            for (r, &t) in tokens.iter().enumerate() {
+                let key = (beams.row_slot[r], t);
+                let next = parents.len();
+                let slot = *seen.entry(key).or_insert(next);
+                if slot == next {
+                    parents.push(key.0);
+                    new_tokens.push(t);
+                }
+                row_slot.push(slot);
+            }
+        } else {
+            parents.extend_from_slice(&beams.row_slot);
+            new_tokens.extend_from_slice(tokens);
+            row_slot.extend(0..rows);
+        }
+        let mut hist: Vec<Vec<Token>> = parents
+            .iter()
+            .zip(&new_tokens)
+            .map(|(&p, &t)| {
+                let old = &beams.slot_hist[p];
+                let mut h = Vec::with_capacity(old.len() + 1);
+                h.extend_from_slice(old);
+                h.push(t);
+                h
+            })
+            .collect();
+        let len = hist[0].len();
+        let start = window_start(len, beams.max_window, self.meta.transition_dim);
+        let vocab = self.meta.vocab_size;
+        let cache = beams.cache.take().ok_or_else(|| {
+            ModelError::InvalidCall("the previous call failed; call begin again".into())
+        })?;
+        let computed = if start == beams.start {
+            let identity =
+                parents.len() == cache.slots && parents.iter().enumerate().all(|(i, &p)| i == p);
+            let cache = if identity {
+                Ok(cache)
+            } else {
+                cache.gather(self.dims, &parents)
+            };
+            cache.and_then(|c| {
+                run::decode(
+                    &mut self.decode,
+                    &mut self.timings,
+                    self.dims,
+                    vocab,
+                    c,
+                    &new_tokens,
+                )
+            })
+        } else {
+            drop(cache);
+            if self.options.deduplicate {
+                // Different parents can still have reached the same history.
+                let mut seen: HashMap<&[Token], usize> = HashMap::with_capacity(hist.len());
+                let mut remap = Vec::with_capacity(hist.len());
+                let mut keep = Vec::with_capacity(hist.len());
+                for (i, h) in hist.iter().enumerate() {
+                    let next = keep.len();
+                    let slot = *seen.entry(&h[..]).or_insert(next);
+                    if slot == next {
+                        keep.push(i);
+                    }
+                    remap.push(slot);
+                }
+                if keep.len() < hist.len() {
+                    for s in row_slot.iter_mut() {
+                        *s = remap[*s];
+                    }
+                    let mut taken: Vec<Option<Vec<Token>>> = hist.into_iter().map(Some).collect();
+                    hist = keep
+                        .iter()
+                        .map(|&i| taken[i].take().expect("kept once"))
+                        .collect();
+                }
+            }
+            let windows: Vec<&[Token]> = hist.iter().map(|h| &h[start..]).collect();
+            let mut runner = refill::Runner {
+                prefill: &mut self.prefill,
+                decode: &mut self.decode,
+                timings: &mut self.timings,
+                dims: self.dims,
+                vocab,
+            };
+            refill::refill(&mut runner, self.options.refill, &windows, beams.max_window)
+        };
+        let (logits, cache) = match computed {
+            Ok(x) => x,
+            Err(e) => {
+                self.beams = None;
+                return Err(e);
+            }
+        };
+        if let Err(e) = check_finite(&logits) {
+            self.beams = None;
+            // Report the first batch row that holds the offending slot.
+            return Err(match e {
+                ModelError::NonFiniteLogits { row: slot, column } => ModelError::NonFiniteLogits {
+                    row: row_slot.iter().position(|&s| s == slot).unwrap_or(slot),
+                    column,
+                },
+                other => other,
+            });
+        }
+        let out = expand(&logits, &row_slot);
+        beams.start = start;
+        beams.slot_hist = hist;
+        beams.row_slot = row_slot;
+        beams.cache = Some(cache);
+        self.finish(called, before);
+        Ok(out)
+    }
+
+    fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
+        let beams = self
+            .beams
+            .as_mut()
+            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?;
+        let rows = beams.row_slot.len();
+        if parents.is_empty() {
+            return Err(ModelError::InvalidCall(
+                "reorder needs at least one parent".into(),
+            ));
+        }
+        if let Some(&p) = parents.iter().find(|&&p| p >= rows) {
+            return Err(ModelError::InvalidCall(format!(
+                "reorder parent {p} is out of range (batch has {rows} rows)"
+            )));
+        }
+        beams.row_slot = parents.iter().map(|&p| beams.row_slot[p]).collect();
+        Ok(())
+    }
+
+    fn rows(&self) -> usize {
+        self.beams.as_ref().map_or(0, |b| b.row_slot.len())
+    }
+
+    fn history(&self, row: usize) -> &[Token] {
+        match &self.beams {
+            Some(b) if row < b.row_slot.len() => &b.slot_hist[b.row_slot[row]],
+            _ => &[],
+        }
+    }
+
+    fn timings(&self) -> ModelTimings {
+        self.timings
+    }
+}

@@ -1,0 +1,160 @@
+//! One call of each graph: building inputs, timing the runtime, checking output shapes.
+
+use super::kv::{runtime, KvCache, KvDims};
+use crate::{ModelError, ModelTimings, Token};
+use ndarray::Array2;
+use ort::session::Session;
+use ort::value::{DynValue, Tensor};
+use std::time::Instant;
+
+fn shape_of(v: &DynValue, what: &str) -> Result<Vec<i64>, ModelError> {
+    v.try_extract_tensor::<f32>()
+        .map(|(s, _)| s.to_vec())
+        .map_err(|e| runtime(what, e))
+}
+
+fn expect_shape(v: &DynValue, what: &str, want: &[i64]) -> Result<(), ModelError> {
+    let got = shape_of(v, what)?;
+    if got != want {
+        return Err(ModelError::Runtime(format!(
+            "{what} has shape {got:?}, expected {want:?} from model.json"
+        )));
+    }
+    Ok(())
+}
+
+fn take(out: &mut ort::session::SessionOutputs<'_>, name: &str) -> Result<DynValue, ModelError> {
+    out.remove(name)
+        .ok_or_else(|| ModelError::Runtime(format!("graph returned no output `{name}`")))
+}
+
+/// Full-window forward pass over `windows` (equal lengths `t`): returns the next-token logits
+/// after the last position of each window, `[W, V+1]`, and a cache of `capacity` positions.
+pub(crate) fn prefill(
+    session: &mut Session,
+    timings: &mut ModelTimings,
+    dims: KvDims,
+    vocab: usize,
+    windows: &[&[Token]],
+    capacity: usize,
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    let w = windows.len();
+    let t = windows[0].len();
+    let mut flat = Vec::with_capacity(w * t);
+    for win in windows {
+        debug_assert_eq!(win.len(), t);
+        flat.extend(win.iter().map(|&x| i64::from(x)));
+    }
+    let tokens = Tensor::from_array((vec![w as i64, t as i64], flat))
+        .map_err(|e| runtime("creating the prefill input", e))?;
+    let started = Instant::now();
+    let mut out = session
+        .run(ort::inputs!["tokens" => tokens])
+        .map_err(|e| runtime("prefill", e))?;
+    timings.runtime += started.elapsed();
+    timings.prefill_runs += 1;
+    timings.prefill_tokens += (w * t) as u64;
+    let logits_v = take(&mut out, "logits")?;
+    let keys = take(&mut out, "keys")?;
+    let values = take(&mut out, "values")?;
+    drop(out);
+    let v1 = vocab + 1;
+    expect_shape(
+        &logits_v,
+        "prefill logits",
+        &[w as i64, t as i64, v1 as i64],
+    )?;
+    let kv = [
+        dims.layers as i64,
+        w as i64,
+        dims.heads as i64,
+        t as i64,
+        dims.head_dim as i64,
+    ];
+    expect_shape(&keys, "prefill keys", &kv)?;
+    expect_shape(&values, "prefill values", &kv)?;
+    let (_, data) = logits_v
+        .try_extract_tensor::<f32>()
+        .map_err(|e| runtime("reading prefill logits", e))?;
+    let mut logits = Array2::zeros((w, v1));
+    for r in 0..w {
+        let from = (r * t + t - 1) * v1;
+        logits
+            .row_mut(r)
+            .as_slice_mut()
+            .expect("fresh arrays are contiguous")
+            .copy_from_slice(&data[from..from + v1]);
+    }
+    let cache = KvCache::from_prefill(dims, &keys, &values, w, t, capacity)?;
+    Ok((logits, cache))
+}
+
+/// One cached step: `tokens[i]` at window position `cache.filled` for slot `i`. Returns the
+/// logits `[S, V+1]` and the cache with that position written (the graph's outputs, no copy).
+pub(crate) fn decode(
+    session: &mut Session,
+    timings: &mut ModelTimings,
+    dims: KvDims,
+    vocab: usize,
+    cache: KvCache,
+    tokens: &[Token],
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    let s = tokens.len();
+    debug_assert_eq!(s, cache.slots);
+    let position = cache.filled;
+    if position >= cache.capacity {
+        return Err(ModelError::InvalidCall(format!(
+            "cache position {position} is beyond its capacity {}",
+            cache.capacity
+        )));
+    }
+    let tok = Tensor::from_array((
+        vec![s as i64, 1],
+        tokens.iter().map(|&x| i64::from(x)).collect::<Vec<i64>>(),
+    ))
+    .map_err(|e| runtime("creating the decode input", e))?;
+    let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
+        .map_err(|e| runtime("creating the decode position", e))?;
+    let started = Instant::now();
+    let mut out = session
+        .run(ort::inputs![
+            "token" => tok,
+            "position" => pos,
+            "cache_keys" => &cache.keys,
+            "cache_values" => &cache.values,
+        ])
+        .map_err(|e| runtime("decode", e))?;
+    timings.runtime += started.elapsed();
+    timings.decode_runs += 1;
+    timings.decode_rows += s as u64;
+    let logits_v = take(&mut out, "logits")?;
+    let keys = take(&mut out, "cache_keys_out")?;
+    let values = take(&mut out, "cache_values_out")?;
+    drop(out);
+    let v1 = vocab + 1;
+    expect_shape(&logits_v, "decode logits", &[s as i64, v1 as i64])?;
+    let kv = [
+        dims.layers as i64,
+        s as i64,
+        dims.heads as i64,
+        cache.capacity as i64,
+        dims.head_dim as i64,
+    ];
+    expect_shape(&keys, "decode cache_keys_out", &kv)?;
+    expect_shape(&values, "decode cache_values_out", &kv)?;
+    let (_, data) = logits_v
+        .try_extract_tensor::<f32>()
+        .map_err(|e| runtime("reading decode logits", e))?;
+    let logits =
+        Array2::from_shape_vec((s, v1), data.to_vec()).map_err(|e| runtime("decode logits", e))?;
+    Ok((
+        logits,
+        KvCache {
+            keys,
+            values,
+            slots: s,
+            capacity: cache.capacity,
+            filled: position + 1,
+        },
+    ))
+}

@@ -1,0 +1,117 @@
+//! Shared helpers of the integration tests: test models made by the Python side
+//! (`tt.make_test_model`) and PyTorch reference logits (`tt.reference_logits`).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The repository root (tests run from the crate directory).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .expect("repo root")
+}
+
+fn python() -> Command {
+    let py = std::env::var("PBS_PYTHON")
+        .expect("PBS_PYTHON is set by .cargo/config.toml (scripts/setup.sh)");
+    let mut c = Command::new(py);
+    c.current_dir(repo_root()).env("PYTHONPATH", "models");
+    c
+}
+
+/// Runs `python -m tt.make_test_model` into `dir` with the given extra arguments.
+pub fn make_model(dir: &Path, args: &[&str]) {
+    let out = python()
+        .args(["-m", "tt.make_test_model", "--out"])
+        .arg(dir)
+        .args(args)
+        .output()
+        .expect("run tt.make_test_model");
+    assert!(
+        out.status.success(),
+        "tt.make_test_model failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A small model (K=3, M=2, D=7, V=10, 2 layers, 2 heads, 32 wide), made once per test binary.
+pub fn small_model() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir =
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-small-{}", std::process::id()));
+        make_model(
+            &dir,
+            &[
+                "--observation-dim",
+                "3",
+                "--action-dim",
+                "2",
+                "--vocab",
+                "10",
+                "--layers",
+                "2",
+                "--heads",
+                "2",
+                "--embd",
+                "32",
+                "--seed",
+                "3",
+            ],
+        );
+        dir
+    })
+}
+
+/// PyTorch's full-window logits for `windows`: `[window][position][V+1]`.
+pub fn reference_logits(model: &Path, windows: &[Vec<u32>]) -> Vec<Vec<Vec<f32>>> {
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let tag = format!("{}-{:?}", std::process::id(), std::thread::current().id());
+    let input = tmp
+        .join(format!("ref-in-{tag}.json"))
+        .to_string_lossy()
+        .replace(['(', ')'], "");
+    let output = tmp
+        .join(format!("ref-out-{tag}.json"))
+        .to_string_lossy()
+        .replace(['(', ')'], "");
+    std::fs::write(
+        &input,
+        serde_json::json!({ "windows": windows }).to_string(),
+    )
+    .expect("write windows");
+    let out = python()
+        .args(["-m", "tt.reference_logits", "--model"])
+        .arg(model)
+        .args(["--input", &input, "--output", &output])
+        .output()
+        .expect("run tt.reference_logits");
+    assert!(
+        out.status.success(),
+        "tt.reference_logits failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&output).expect("read logits"))
+            .expect("json");
+    serde_json::from_value(v["logits"].clone()).expect("logits [[[f32]]]")
+}
+
+/// A small deterministic generator (SplitMix64), so the tests need no RNG crate.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}

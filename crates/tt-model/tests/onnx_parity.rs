@@ -1,0 +1,147 @@
+//! The ONNX model against independent references: PyTorch's forward pass (computed by the
+//! Python side during the test), and our own uncached full-window forward with TT's cropping.
+
+mod common;
+
+use common::{reference_logits, small_model, Rng};
+use ndarray::Array2;
+use tt_model::{window_start, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token};
+
+const V: u32 = 10;
+const D: usize = 7;
+
+fn random_window(rng: &mut Rng, len: usize) -> Vec<Token> {
+    // Mostly bins, sometimes the stop token, to cover its embedding row too.
+    (0..len)
+        .map(|_| {
+            if rng.below(12) == 0 {
+                V
+            } else {
+                rng.below(V as usize) as Token
+            }
+        })
+        .collect()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn onnx_logits_equal_pytorch() {
+    // Reference: tt.reference_logits (PyTorch, full window, no cache) on the same windows.
+    let dir = small_model();
+    let mut model = OnnxModel::load(dir, OnnxOptions::default()).expect("load");
+    let mut rng = Rng(11);
+    let lengths = [1usize, 5, 7, 8, 20, 33, 69];
+    let windows: Vec<Vec<Token>> = lengths
+        .iter()
+        .map(|&l| random_window(&mut rng, l))
+        .collect();
+    let reference = reference_logits(dir, &windows);
+    let mut worst = 0.0f32;
+    for (w, want) in windows.iter().zip(&reference) {
+        // Uncached forward pass of the prefill graph.
+        let got = &model.forward_windows(&[w.as_slice()]).expect("forward")[0];
+        for (p, row) in want.iter().enumerate() {
+            worst = worst.max(max_diff(got.row(p).as_slice().unwrap(), row));
+        }
+        // Cached path: begin on the first token, then one step per token (no crop: the window
+        // never exceeds block_size).
+        let mut logits = model.begin(&w[..1], 1, 69).expect("begin");
+        worst = worst.max(max_diff(logits.row(0).as_slice().unwrap(), &want[0]));
+        for (p, &t) in w.iter().enumerate().skip(1) {
+            logits = model.step(&[t]).expect("step");
+            worst = worst.max(max_diff(logits.row(0).as_slice().unwrap(), &want[p]));
+        }
+    }
+    assert!(worst <= 1e-4, "ONNX vs PyTorch max |diff| = {worst}");
+}
+
+/// TT's way: for every row, run the full cropped window and take the last position.
+fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) -> Array2<f32> {
+    let mut out = Array2::zeros((histories.len(), V as usize + 1));
+    for (r, h) in histories.iter().enumerate() {
+        let w = &h[window_start(h.len(), max_window, D)..];
+        let l = model.forward_windows(&[w]).expect("forward");
+        out.row_mut(r).assign(&l[0].row(w.len() - 1));
+    }
+    out
+}
+
+fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, u64) {
+    let mut model = OnnxModel::load(small_model(), options).expect("load");
+    let max_window = 3 * D - 1; // 20 tokens: a crop every 7 tokens once the window is full
+    let mut rng = Rng(seed);
+    let prefix = random_window(&mut rng, 2 * D + 3);
+    let mut hist: Vec<Vec<Token>> = vec![prefix.clone(); 4];
+    let mut logits = model.begin(&prefix, 4, max_window).expect("begin");
+    let mut worst = max_diff(
+        logits.as_slice().unwrap(),
+        uncached(&mut model, &hist, max_window).as_slice().unwrap(),
+    );
+    for step in 0..45 {
+        if step % 6 == 5 {
+            // Prune and expand with duplicates (the batch size changes too).
+            let rows = hist.len();
+            let n = 3 + rng.below(4);
+            let parents: Vec<usize> = (0..n)
+                .map(|i| if i % 3 == 0 { 0 } else { rng.below(rows) })
+                .collect();
+            model.reorder(&parents).expect("reorder");
+            hist = parents.iter().map(|&p| hist[p].clone()).collect();
+        }
+        // Tokens from a small set so that duplicates keep occurring (exercises deduplication).
+        let tokens: Vec<Token> = (0..hist.len()).map(|_| rng.below(3) as Token).collect();
+        for (h, &t) in hist.iter_mut().zip(&tokens) {
+            h.push(t);
+        }
+        logits = model.step(&tokens).expect("step");
+        let want = uncached(&mut model, &hist, max_window);
+        worst = worst.max(max_diff(
+            logits.as_slice().unwrap(),
+            want.as_slice().unwrap(),
+        ));
+        for (r, h) in hist.iter().enumerate() {
+            assert_eq!(
+                model.history(r),
+                &h[..],
+                "history of row {r} after step {step}"
+            );
+        }
+    }
+    (worst, model.timings().refills)
+}
+
+#[test]
+fn cached_decoding_equals_uncached_tt_cropping() {
+    // Reference: uncached full-window forward passes with TT's cropping rule, every step, after
+    // crops at several boundaries and after reorders with duplicates; every re-fill strategy.
+    let strategies = [
+        RefillStrategy::Plain,
+        RefillStrategy::SharedPrefix,
+        RefillStrategy::Auto { decode_cost: 2.5 },
+    ];
+    for (i, refill) in strategies.into_iter().enumerate() {
+        for deduplicate in [false, true] {
+            let options = OnnxOptions {
+                refill,
+                deduplicate,
+                ..OnnxOptions::default()
+            };
+            let (worst, refills) = run_scenario(options, 100 + i as u64);
+            assert!(
+                refills >= 5,
+                "the scenario must cross several crop boundaries ({refills})"
+            );
+            assert!(
+                worst <= 1e-5,
+                "{refill:?} dedup={deduplicate}: max |diff| {worst}"
+            );
+        }
+    }
+}
