@@ -42,6 +42,12 @@ pub fn write_manifest(
         "seeds": exp.seeds,
         "envs": envs,
         "decoders": decoders,
+        "report": {
+            "baseline": exp.report.baseline,
+            "bootstrap_samples": exp.report.bootstrap_samples,
+            "confidence": exp.report.confidence,
+            "seed": exp.report.seed,
+        },
     });
     write_atomic(
         &exp.output.join("manifest.json"),

@@ -1,1 +1,80 @@
-//! x
+//! Merging the result directories of shards (run on different machines) into one.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::error::{ExperimentError, StoreError};
+use crate::manifest::write_atomic;
+use crate::store::{add, read_all, StoredRecord, RECORDS_DIR};
+
+/// What a merge did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MergeSummary {
+    /// Distinct runs in the output after the merge.
+    pub records: usize,
+    /// Records newly written to the output.
+    pub added: usize,
+    /// Records seen more than once (identical apart from timings) and kept once.
+    pub duplicates: usize,
+}
+
+/// Merges the records of `inputs` (result directories) into `output`, keeping one record per
+/// run id and failing on conflicting duplicates. Idempotent: merging again adds nothing. The
+/// first input's `manifest.json` is copied when `output` has none.
+pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, ExperimentError> {
+    let mut all: BTreeMap<String, StoredRecord> = read_all(output)?;
+    let existing = all.len();
+    let mut seen = 0usize;
+    for dir in inputs {
+        if !dir.join(RECORDS_DIR).is_dir() {
+            return Err(StoreError::Io {
+                path: dir.join(RECORDS_DIR),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "not a results directory (no records/)",
+                ),
+            }
+            .into());
+        }
+        for (_, stored) in read_all(dir)? {
+            seen += 1;
+            add(&mut all, stored.record, &stored.file)?;
+        }
+    }
+    let new: Vec<&StoredRecord> = all
+        .values()
+        .filter(|s| !s.file.starts_with(output))
+        .collect();
+    if !new.is_empty() {
+        let mut text = String::new();
+        for s in &new {
+            let line = serde_json::to_string(&s.record).map_err(|e| StoreError::Serialise {
+                run_id: s.record.run_id.clone(),
+                reason: e.to_string(),
+            })?;
+            text.push_str(&line);
+            text.push('\n');
+        }
+        let name = format!("merged-{}-{}.jsonl", std::process::id(), existing);
+        write_atomic(&output.join(RECORDS_DIR).join(name), &text)?;
+    }
+    let manifest = output.join("manifest.json");
+    if !manifest.exists() {
+        if let Some(src) = inputs
+            .iter()
+            .map(|d| d.join("manifest.json"))
+            .find(|p| p.exists())
+        {
+            let text = std::fs::read_to_string(&src).map_err(|source| ExperimentError::Write {
+                path: src.clone(),
+                source,
+            })?;
+            write_atomic(&manifest, &text)?;
+        }
+    }
+    Ok(MergeSummary {
+        records: all.len(),
+        added: new.len(),
+        duplicates: seen + existing - all.len(),
+    })
+}

@@ -1,1 +1,215 @@
-//! x
+//! Reports from a results directory: the paper's Table 1 (Markdown and CSV), significance of
+//! each decoder against the baseline, and SVG plots.
+
+mod plots;
+mod significance;
+mod table;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::config::ReportSettings;
+use crate::error::ExperimentError;
+use crate::manifest::write_atomic;
+use crate::record::EpisodeRecord;
+use crate::store::read_all;
+
+pub use plots::write_plots;
+pub use significance::{significance, Comparison};
+pub use table::{table1, Table1};
+
+/// How a report compares decoders; usually read from the results' `manifest.json`.
+pub type ReportOptions = ReportSettings;
+
+impl ReportSettings {
+    /// The `[report]` settings recorded in `<results>/manifest.json`, or the defaults when the
+    /// directory has no manifest (e.g. hand-assembled records).
+    pub fn from_manifest(results: &Path) -> Result<ReportSettings, ExperimentError> {
+        let Some(m) = read_manifest(results)? else {
+            return Ok(ReportSettings::default());
+        };
+        let r = &m["report"];
+        let d = ReportSettings::default();
+        Ok(ReportSettings {
+            baseline: r["baseline"].as_str().map(String::from),
+            bootstrap_samples: r["bootstrap_samples"]
+                .as_u64()
+                .map_or(d.bootstrap_samples, |v| v as usize),
+            confidence: r["confidence"].as_f64().unwrap_or(d.confidence),
+            seed: r["seed"].as_u64().unwrap_or(d.seed),
+        })
+    }
+}
+
+fn read_manifest(results: &Path) -> Result<Option<serde_json::Value>, ExperimentError> {
+    let path = results.join("manifest.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| ExperimentError::Report(format!("{}: {e}", path.display())))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| ExperimentError::Report(format!("{}: {e}", path.display())))
+}
+
+/// A decoder variant as a table column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Column {
+    /// Variant label.
+    pub label: String,
+    /// Decoder entry name.
+    pub decoder: String,
+    /// Decoder kind.
+    pub kind: String,
+    /// Swept values.
+    pub swept: BTreeMap<String, toml::Value>,
+}
+
+/// Records arranged by dataset (rows) and decoder variant (columns), in config order.
+#[derive(Debug, Clone)]
+pub struct ResultSet {
+    /// Row labels.
+    pub datasets: Vec<String>,
+    /// Columns.
+    pub columns: Vec<Column>,
+    /// All records.
+    pub records: Vec<EpisodeRecord>,
+}
+
+impl ResultSet {
+    /// Arranges `records`; `manifest` (if any) gives the config's order of rows and columns,
+    /// anything else is sorted by name.
+    pub fn new(records: Vec<EpisodeRecord>, manifest: Option<&serde_json::Value>) -> Self {
+        let mut datasets: Vec<String> = Vec::new();
+        let mut order: Vec<String> = Vec::new();
+        if let Some(m) = manifest {
+            for e in m["envs"].as_array().into_iter().flatten() {
+                if let Some(d) = e["dataset"].as_str() {
+                    datasets.push(d.to_string());
+                }
+            }
+            for d in m["decoders"].as_array().into_iter().flatten() {
+                for v in d["variants"].as_array().into_iter().flatten() {
+                    if let Some(l) = v["label"].as_str() {
+                        order.push(l.to_string());
+                    }
+                }
+            }
+        }
+        let mut extra_rows: Vec<String> = records
+            .iter()
+            .map(|r| r.dataset.clone())
+            .filter(|d| !datasets.contains(d))
+            .collect();
+        extra_rows.sort();
+        extra_rows.dedup();
+        datasets.extend(extra_rows);
+        datasets.retain(|d| records.iter().any(|r| &r.dataset == d));
+        let mut columns: Vec<Column> = Vec::new();
+        let mut seen: Vec<&EpisodeRecord> = records.iter().collect();
+        seen.sort_by_key(|r| {
+            (
+                order
+                    .iter()
+                    .position(|l| l == &r.variant)
+                    .unwrap_or(usize::MAX),
+                r.variant.clone(),
+            )
+        });
+        for r in seen {
+            if !columns.iter().any(|c| c.label == r.variant) {
+                columns.push(Column {
+                    label: r.variant.clone(),
+                    decoder: r.decoder.clone(),
+                    kind: r.decoder_kind.clone(),
+                    swept: r.swept.clone(),
+                });
+            }
+        }
+        ResultSet {
+            datasets,
+            columns,
+            records,
+        }
+    }
+
+    /// Normalised returns of one cell, ordered by seed.
+    pub fn returns(&self, dataset: &str, variant: &str) -> Vec<f64> {
+        let mut v: Vec<(u64, f64)> = self
+            .records
+            .iter()
+            .filter(|r| r.dataset == dataset && r.variant == variant)
+            .map(|r| (r.seed, r.normalized_return))
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v.into_iter().map(|x| x.1).collect()
+    }
+
+    /// The baseline column: `name` as a variant label or decoder entry (its first variant);
+    /// by default the first `beam` column, else the first column.
+    pub fn baseline(&self, name: Option<&str>) -> Result<&Column, ExperimentError> {
+        match name {
+            Some(n) => self
+                .columns
+                .iter()
+                .find(|c| c.label == n)
+                .or_else(|| self.columns.iter().find(|c| c.decoder == n))
+                .ok_or_else(|| {
+                    let labels: Vec<&str> = self.columns.iter().map(|c| c.label.as_str()).collect();
+                    ExperimentError::Report(format!(
+                        "baseline {n:?} has no records; columns: {}",
+                        labels.join(", ")
+                    ))
+                }),
+            None => self
+                .columns
+                .iter()
+                .find(|c| c.kind == "beam")
+                .or(self.columns.first())
+                .ok_or_else(|| ExperimentError::Report("no records".into())),
+        }
+    }
+}
+
+/// Loads the records and manifest of `results`.
+pub fn load_results(results: &Path) -> Result<ResultSet, ExperimentError> {
+    let records: Vec<EpisodeRecord> = read_all(results)?.into_values().map(|s| s.record).collect();
+    if records.is_empty() {
+        return Err(ExperimentError::Report(format!(
+            "{} holds no records",
+            results.display()
+        )));
+    }
+    let manifest = read_manifest(results)?;
+    Ok(ResultSet::new(records, manifest.as_ref()))
+}
+
+/// Writes `table1.md`, `table1.csv`, `significance.md`, `significance.csv` and `plots/*.svg`
+/// into `out`; returns the files written.
+pub fn write_report(
+    results: &Path,
+    out: &Path,
+    options: &ReportOptions,
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    let set = load_results(results)?;
+    let mut files = Vec::new();
+    let mut put = |name: &str, text: String| -> Result<(), ExperimentError> {
+        let p = out.join(name);
+        write_atomic(&p, &text)?;
+        files.push(p);
+        Ok(())
+    };
+    let t = table1(&set);
+    put("table1.md", t.markdown())?;
+    put("table1.csv", t.csv())?;
+    let baseline = set.baseline(options.baseline.as_deref())?.label.clone();
+    let cmp = significance(&set, &baseline, options);
+    put(
+        "significance.md",
+        significance::markdown(&cmp, &baseline, options),
+    )?;
+    put("significance.csv", significance::csv(&cmp))?;
+    files.extend(write_plots(&set, &out.join("plots"))?);
+    Ok(files)
+}

@@ -1,0 +1,92 @@
+//! Sweep expansion and run ids: counts and labels follow the grid definition (Cartesian product
+//! per decoder entry), and ids depend only on what determines an episode.
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use common::{scratch, setup, BASE};
+use experiments::testing::validators;
+
+fn runs_of(text: &str) -> Vec<experiments::RunSpec> {
+    let dir = scratch("expand");
+    // Same relative layout every time, so only the text differs.
+    let exp = experiments::load(&setup(&dir, text), validators()).unwrap();
+    experiments::expand(&exp)
+}
+
+#[test]
+fn grid_is_per_decoder_cartesian_product() {
+    let runs = runs_of(BASE);
+    // 2 envs x (beam + 3 deltas x 2 alphas) x 3 seeds.
+    assert_eq!(runs.len(), 2 * (1 + 6) * 3);
+    let labels: BTreeSet<&str> = runs.iter().map(|r| r.variant.as_str()).collect();
+    assert!(labels.contains("beam"));
+    assert!(labels.contains("pbs[alpha=0.25,delta=0.1]"));
+    assert!(labels.contains("pbs[alpha=0.75,delta=10.0]"));
+    assert_eq!(labels.len(), 7);
+    let r = runs
+        .iter()
+        .find(|r| r.variant == "pbs[alpha=0.75,delta=0.1]")
+        .unwrap();
+    assert_eq!(r.params["delta"].as_float(), Some(0.1));
+    assert_eq!(r.params["alpha"].as_float(), Some(0.75));
+    assert_eq!(
+        r.params["backend"].as_str(),
+        Some("clarabel"),
+        "unswept params are kept"
+    );
+    let ids: BTreeSet<&str> = runs.iter().map(|r| r.run_id.as_str()).collect();
+    assert_eq!(ids.len(), runs.len(), "run ids are unique");
+}
+
+#[test]
+fn run_ids_ignore_formatting_but_not_content() {
+    let base: BTreeSet<String> = runs_of(BASE).into_iter().map(|r| r.run_id).collect();
+    // Reordered keys, comments and an inline table instead of a section: same runs.
+    let reformatted = BASE
+        .replace("[decoder.params]\nwidth = 4\ndelta = 1.0\nalpha = 0.5\nbackend = \"clarabel\"",
+                 "# PBS with Clarabel\nparams = { backend = \"clarabel\", alpha = 0.5, delta = 1.0, width = 4 }")
+        .replace("threads = 2", "threads = 1");
+    let same: BTreeSet<String> = runs_of(&reformatted)
+        .into_iter()
+        .map(|r| r.run_id)
+        .collect();
+    assert_eq!(base, same);
+    // A different episode length changes every id.
+    let longer: BTreeSet<String> =
+        runs_of(&BASE.replace("episode_length = 20", "episode_length = 21"))
+            .into_iter()
+            .map(|r| r.run_id)
+            .collect();
+    assert!(base.is_disjoint(&longer));
+    // Changing the beam width changes only beam runs (6 of them).
+    let wider: BTreeSet<String> =
+        runs_of(&BASE.replace("params = { width = 4 }", "params = { width = 5 }"))
+            .into_iter()
+            .map(|r| r.run_id)
+            .collect();
+    assert_eq!(base.difference(&wider).count(), 6);
+}
+
+#[test]
+fn dry_run_lists_every_run() {
+    let dir = scratch("dry");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let text = experiments::dry_run(&exp, None).unwrap();
+    for r in experiments::expand(&exp) {
+        assert!(text.contains(&r.run_id), "missing {}", r.run_id);
+    }
+    assert!(
+        text.contains("42 runs in shard 0/1: 42 pending, 0 done"),
+        "{text}"
+    );
+    let shard: experiments::Shard = "1/3".parse().unwrap();
+    let text = experiments::dry_run(&exp, Some(shard)).unwrap();
+    let listed = text.lines().filter(|l| l.contains(" pending ")).count();
+    let expected = experiments::expand(&exp)
+        .iter()
+        .filter(|r| shard.contains(&r.run_id))
+        .count();
+    assert_eq!(listed, expected);
+}

@@ -1,0 +1,200 @@
+//! Running, resuming and determinism. The SIGKILL test kills a real child process (the
+//! `experiments-synthetic` binary) mid-run and checks, by reading the raw records files, that
+//! the restarted run completes every run id exactly once.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{raw_counts, scratch, setup, BASE};
+use experiments::testing::{validators, SyntheticRunner};
+use experiments::{Progress, RunOptions};
+
+fn quiet() -> RunOptions {
+    RunOptions {
+        progress: Progress::Hidden,
+        ..RunOptions::default()
+    }
+}
+
+#[test]
+fn run_then_rerun_skips_everything() {
+    let dir = scratch("rerun");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!((s.total, s.skipped, s.completed), (42, 0, 42));
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!((s.total, s.skipped, s.completed), (42, 42, 0));
+    let counts = raw_counts(&exp.output);
+    assert_eq!(counts.len(), 42);
+    assert!(counts.values().all(|&c| c == 1));
+    // Records carry provenance and the manifest exists.
+    let rec = experiments::store::read_all(&exp.output)
+        .unwrap()
+        .into_values()
+        .next()
+        .unwrap()
+        .record;
+    assert_eq!(
+        rec.provenance.versions["experiments"],
+        env!("CARGO_PKG_VERSION")
+    );
+    assert_eq!(rec.provenance.versions["synthetic-runner"], "1");
+    assert!(!rec.provenance.commit.is_empty());
+    assert_eq!(rec.length, 20);
+    assert_eq!(rec.series["effective_beam_width"].len(), 20);
+    assert!(exp.output.join("manifest.json").exists());
+}
+
+#[test]
+fn same_config_and_seed_give_identical_records() {
+    // Different thread counts and output directories: only timings may differ.
+    let a = scratch("det-a");
+    let b = scratch("det-b");
+    let ea = experiments::load(&setup(&a, BASE), validators()).unwrap();
+    let eb = experiments::load(
+        &setup(&b, &BASE.replace("threads = 2", "threads = 1")),
+        validators(),
+    )
+    .unwrap();
+    experiments::run(&ea, &SyntheticRunner, &quiet()).unwrap();
+    experiments::run(&eb, &SyntheticRunner, &quiet()).unwrap();
+    let ra = experiments::store::read_all(&ea.output).unwrap();
+    let rb = experiments::store::read_all(&eb.output).unwrap();
+    assert_eq!(ra.len(), 42);
+    assert_eq!(ra.keys().collect::<Vec<_>>(), rb.keys().collect::<Vec<_>>());
+    for (id, x) in &ra {
+        assert_eq!(
+            x.record.without_timing(),
+            rb[id].record.without_timing(),
+            "run {id}"
+        );
+    }
+    // Different seeds do give different returns.
+    let returns: std::collections::BTreeSet<u64> = ra
+        .values()
+        .map(|s| s.record.normalized_return.to_bits())
+        .collect();
+    assert_eq!(returns.len(), 42);
+}
+
+#[test]
+fn torn_last_line_is_dropped_and_redone() {
+    let dir = scratch("torn");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    let files = experiments::store::record_files(&exp.output).unwrap();
+    let text = std::fs::read_to_string(&files[0]).unwrap();
+    // Cut the file in the middle of its last record, as SIGKILL during the write would.
+    let last_start = text[..text.len() - 1].rfind('\n').unwrap() + 1;
+    let cut = last_start + (text.len() - last_start) / 2;
+    std::fs::write(&files[0], &text[..cut]).unwrap();
+    let done = experiments::store::read_all(&exp.output).unwrap();
+    assert_eq!(done.len(), 41);
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!((s.skipped, s.completed), (41, 1));
+    assert_eq!(experiments::store::read_all(&exp.output).unwrap().len(), 42);
+}
+
+#[test]
+fn a_damaged_complete_line_is_an_error_not_a_guess() {
+    let dir = scratch("corrupt");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    let f = &experiments::store::record_files(&exp.output).unwrap()[0];
+    let text = std::fs::read_to_string(f).unwrap();
+    std::fs::write(f, format!("{{\"run_id\": 3}}\n{text}")).unwrap();
+    let err = experiments::store::read_all(&exp.output).unwrap_err();
+    assert!(
+        err.to_string().contains(":1: not a valid episode record"),
+        "{err}"
+    );
+}
+
+#[test]
+fn failed_episodes_are_reported_and_not_stored() {
+    let dir = scratch("fail");
+    let text = BASE.replace(
+        "params = { width = 4 }",
+        "params = { width = 4, fail = true }",
+    );
+    let exp = experiments::load(&setup(&dir, &text), validators()).unwrap();
+    let err = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap_err();
+    match err {
+        experiments::ExperimentError::Episodes {
+            failed, attempted, ..
+        } => assert_eq!((failed, attempted), (6, 42)),
+        other => panic!("unexpected {other}"),
+    }
+    assert_eq!(experiments::store::read_all(&exp.output).unwrap().len(), 36);
+}
+
+#[test]
+fn sigkill_mid_run_then_restart_loses_and_duplicates_nothing() {
+    let dir = scratch("sigkill");
+    // 42 episodes x 20 steps x 2 ms: about 1 s of work on 2 threads.
+    let text = BASE
+        .replace(
+            "params = { width = 4 }",
+            "params = { width = 4, delay_ms = 2 }",
+        )
+        .replace(
+            "backend = \"clarabel\"",
+            "backend = \"clarabel\"\ndelay_ms = 2",
+        );
+    let config = setup(&dir, &text);
+    let exp = experiments::load(&config, validators()).unwrap();
+    let bin = env!("CARGO_BIN_EXE_experiments-synthetic");
+    let mut killed_after = Vec::new();
+    // Kill twice at different points, then let the third run finish.
+    for target in [5usize, 20] {
+        let mut child = Command::new(bin)
+            .args(["run", config.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            let n: usize = raw_counts(&exp.output).values().sum();
+            if n >= target {
+                break;
+            }
+            assert!(Instant::now() < deadline, "child made no progress");
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "child finished before it was killed"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        child.kill().unwrap(); // SIGKILL on Unix
+        child.wait().unwrap();
+        killed_after.push(raw_counts(&exp.output).values().sum::<usize>());
+    }
+    assert!(
+        killed_after[0] < 42 && killed_after[1] < 42,
+        "{killed_after:?}"
+    );
+    let status = Command::new(bin)
+        .args(["run", config.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let counts: BTreeMap<String, usize> = raw_counts(&exp.output);
+    let expected: Vec<String> = experiments::expand(&exp)
+        .into_iter()
+        .map(|r| r.run_id)
+        .collect();
+    assert_eq!(counts.len(), expected.len());
+    for id in &expected {
+        assert_eq!(
+            counts.get(id),
+            Some(&1),
+            "run {id} appears {:?} times",
+            counts.get(id)
+        );
+    }
+}
