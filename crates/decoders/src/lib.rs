@@ -1,1 +1,42 @@
-//! Placeholder: filled in by its issue.
+//! Decoders that plan with a Trajectory Transformer, all instances of one loop (Portfolio Beam
+//! Search paper, Alg. 1): expand the beams, score the candidates, prune to the next beams.
+//!
+//! - [`Decoder`]: the trait (score / prune, optionally expand / select), run by a shared search
+//!   loop that reproduces TT's `beam_plan` mechanics.
+//! - Decoders: [`BeamSearch`] (`beam`, TT's baseline), [`DiverseBeam`] (`diverse_beam`),
+//!   [`Sampling`] (`sampling`), [`Pbs`] (`pbs`, Portfolio Beam Search).
+//! - [`filters`]: temperature, top-k, TT's cdf filter, nucleus, composable in a chain.
+//! - [`build_decoder`]: the registry that builds a decoder from its TOML table.
+//! - [`Planner`]: TT's closed loop (`plan.py`): context, prefix, plan, execute the first action.
+//!
+//! Reproducibility: every random choice draws from the [`PlanRng`] passed in, so a fixed seed
+//! gives a fixed plan.
+
+pub mod beam;
+pub mod config;
+pub mod decoder;
+pub mod diagnostics;
+pub mod diverse_beam;
+mod error;
+pub mod filters;
+pub mod moments;
+pub mod pbs;
+pub mod registry;
+pub mod sampling;
+mod search;
+
+pub use beam::BeamSearch;
+pub use decoder::{Candidates, Decoder, FinalBeams, Plan, SearchConfig};
+pub use diagnostics::{PlanDiagnostics, PortfolioStep, SolverEvent, StepDiagnostics, Timings};
+pub use diverse_beam::DiverseBeam;
+pub use error::{ConfigError, DecodeError};
+pub use moments::ValueHeads;
+pub use pbs::Pbs;
+pub use registry::{
+    build_decoder, build_decoder_from_table, decoder_names, DecoderEntry, REGISTRY,
+};
+pub use sampling::Sampling;
+
+/// The random number generator of planning: a named, portable algorithm so that a seed gives
+/// the same plan on every machine.
+pub type PlanRng = rand_chacha::ChaCha8Rng;

@@ -1,0 +1,55 @@
+//! `beam`: TT's `beam_plan`. Score = discounted return estimate under the raw softmax, prune =
+//! the top `beam_width`, plan = the best beam.
+
+use crate::config::{parse, TtSearchParams};
+use crate::decoder::{top_k_indices, Candidates, Decoder, SearchConfig};
+use crate::diagnostics::StepDiagnostics;
+use crate::{ConfigError, DecodeError, PlanRng};
+
+/// TT's beam search.
+#[derive(Debug, Clone)]
+pub struct BeamSearch {
+    config: SearchConfig,
+}
+
+impl BeamSearch {
+    /// Beam search with validated parameters.
+    pub fn new(params: &TtSearchParams) -> Result<Self, ConfigError> {
+        Ok(Self {
+            config: params.build("beam")?,
+        })
+    }
+}
+
+/// Registry constructor.
+pub(crate) fn build(table: toml::Table) -> Result<Box<dyn Decoder>, ConfigError> {
+    Ok(Box::new(BeamSearch::new(&parse("beam", table)?)?))
+}
+
+impl Decoder for BeamSearch {
+    fn name(&self) -> &'static str {
+        "beam"
+    }
+
+    fn config(&self) -> &SearchConfig {
+        &self.config
+    }
+
+    fn score(
+        &mut self,
+        c: &Candidates<'_>,
+        _: &mut StepDiagnostics,
+    ) -> Result<Vec<f64>, DecodeError> {
+        Ok(c.returns.to_vec())
+    }
+
+    fn prune(
+        &mut self,
+        _: &Candidates<'_>,
+        scores: &[f64],
+        _: &mut PlanRng,
+        _: &mut StepDiagnostics,
+    ) -> Result<Vec<usize>, DecodeError> {
+        Ok(top_k_indices(scores, self.config.beam_width))
+    }
+}
