@@ -1,0 +1,196 @@
+//! Reports: Table 1 numbers against hand computation on a tiny record set, Welch's p-value
+//! against scipy, and plots that are well-formed SVG (parsed by Python's XML parser).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use common::{scratch, setup, BASE};
+use experiments::record::{EpisodeRecord, Provenance, TimingSummary};
+use experiments::report::{write_report, ReportOptions};
+use experiments::store::RecordWriter;
+use experiments::testing::{validators, SyntheticRunner};
+use experiments::{Diagnostics, Outcome, Progress, RunOptions};
+
+fn record(dataset: &str, decoder: &str, seed: u64, ret: f64) -> EpisodeRecord {
+    EpisodeRecord {
+        run_id: format!("{dataset}-{decoder}-{seed}"),
+        experiment: "hand".into(),
+        env: "Hopper-v5".into(),
+        dataset: dataset.into(),
+        decoder: decoder.into(),
+        decoder_kind: decoder.into(),
+        variant: decoder.into(),
+        params: toml::Table::new(),
+        swept: BTreeMap::new(),
+        seed,
+        episode_length: 10,
+        raw_return: ret * 10.0,
+        normalized_return: ret,
+        length: 10,
+        outcome: Outcome::TimeLimit,
+        diagnostics: Diagnostics::default(),
+        series: BTreeMap::new(),
+        timing: TimingSummary::default(),
+        provenance: Provenance {
+            commit: "c".into(),
+            versions: BTreeMap::new(),
+            config_hash: "h".into(),
+            model_hash: "m".into(),
+        },
+    }
+}
+
+const SCIPY_A: [f64; 10] = [19.8, 20.4, 19.6, 17.8, 18.5, 18.9, 18.3, 18.9, 19.5, 22.0];
+const SCIPY_B: [f64; 20] = [
+    28.2, 26.6, 20.1, 23.3, 25.2, 22.1, 17.7, 27.6, 20.6, 13.7, 23.2, 17.5, 20.6, 18.0, 23.9, 21.6,
+    24.3, 20.4, 23.9, 13.3,
+];
+
+fn hand_results(dir: &Path) {
+    let mut w = RecordWriter::new(dir, "hand");
+    let cells: [(&str, &str, &[f64]); 6] = [
+        ("a", "beam", &[1.0, 2.0, 3.0]),
+        ("a", "pbs", &[2.0, 4.0]),
+        ("b", "beam", &[10.0, 14.0]),
+        ("b", "pbs", &[5.0, 5.0, 5.0]),
+        ("c", "beam", &SCIPY_B),
+        ("c", "pbs", &SCIPY_A),
+    ];
+    for (d, dec, rets) in cells {
+        for (s, r) in rets.iter().enumerate() {
+            w.append(&record(d, dec, s as u64, *r)).unwrap();
+        }
+    }
+}
+
+#[test]
+fn table1_matches_hand_computation() {
+    let dir = scratch("rep-hand");
+    hand_results(&dir);
+    let out = dir.join("report");
+    write_report(&dir, &out, &ReportOptions::default()).unwrap();
+    let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    // a: beam 1,2,3 -> 2 ± 1; pbs 2,4 -> 3 ± sqrt(2) = 1.41.
+    assert!(md.contains("| a | 2.0 ± 1.0 | 3.0 ± 1.4 |"), "{md}");
+    // b: beam 10,14 -> 12 ± 2.83; pbs 5,5,5 -> 5 ± 0.
+    assert!(md.contains("| b | 12.0 ± 2.8 | 5.0 ± 0.0 |"), "{md}");
+    // Independent check of the c cells and averages from the CSV.
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let sd = |x: &[f64]| {
+        let m = mean(x);
+        (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() as f64 - 1.0)).sqrt()
+    };
+    let beam_means = [2.0, 12.0, mean(&SCIPY_B)];
+    let beam_sds = [1.0, 8f64.sqrt(), sd(&SCIPY_B)];
+    let csv = std::fs::read_to_string(out.join("table1.csv")).unwrap();
+    let row = |d: &str, dec: &str| -> (usize, f64, f64) {
+        let l = csv
+            .lines()
+            .find(|l| l.starts_with(&format!("{d},{dec},")))
+            .unwrap();
+        let f: Vec<&str> = l.split(',').collect();
+        (
+            f[2].parse().unwrap(),
+            f[3].parse().unwrap(),
+            f[4].parse().unwrap(),
+        )
+    };
+    let (n, m, s) = row("average", "beam");
+    assert_eq!(n, 25);
+    assert!(
+        (m - mean(&beam_means)).abs() < 1e-9 && (s - mean(&beam_sds)).abs() < 1e-9,
+        "{m} {s}"
+    );
+    let (n, m, s) = row("c", "pbs");
+    assert_eq!(n, 10);
+    assert!((m - mean(&SCIPY_A)).abs() < 1e-9 && (s - sd(&SCIPY_A)).abs() < 1e-9);
+    assert!(
+        md.contains(&format!("| average | {:.1} |", mean(&beam_means))),
+        "{md}"
+    );
+}
+
+#[test]
+fn significance_matches_scipy() {
+    let dir = scratch("rep-sig");
+    hand_results(&dir);
+    let out = dir.join("report");
+    write_report(&dir, &out, &ReportOptions::default()).unwrap();
+    let csv = std::fs::read_to_string(out.join("significance.csv")).unwrap();
+    let l = csv.lines().find(|l| l.starts_with("c,pbs,")).unwrap();
+    let f: Vec<f64> = l.split(',').skip(2).map(|x| x.parse().unwrap()).collect();
+    // scipy 1.17.1: ttest_ind(SCIPY_A, SCIPY_B, equal_var=False):
+    // statistic -2.225512039969852, pvalue 0.035484530830010394, df 24.524634944257343.
+    let (diff, lo, hi, t, df, p) = (f[2], f[3], f[4], f[5], f[6], f[7]);
+    assert!((t - -2.225512039969852).abs() < 1e-9);
+    assert!((df - 24.524634944257343).abs() < 1e-9);
+    assert!((p - 0.035484530830010394).abs() < 1e-7);
+    assert!(
+        lo < diff && diff < hi && hi < 0.0,
+        "[{lo}, {hi}] around {diff}"
+    );
+    // b has a zero-variance pbs cell but beam varies: defined; identical data would not be.
+    let md = std::fs::read_to_string(out.join("significance.md")).unwrap();
+    assert!(md.contains("Against baseline `beam`"), "{md}");
+}
+
+fn assert_valid_svg(path: &Path, must_contain: &[&str]) {
+    let text = std::fs::read_to_string(path).unwrap();
+    for s in must_contain {
+        assert!(text.contains(s), "{} lacks {s:?}", path.display());
+    }
+    let python = std::env::var("PBS_PYTHON").expect("PBS_PYTHON is set by .cargo/config.toml");
+    let out = std::process::Command::new(python)
+        .args([
+            "-c",
+            "import sys, xml.etree.ElementTree as E; r = E.parse(sys.argv[1]).getroot(); assert r.tag.endswith('svg'), r.tag",
+        ])
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn plots_of_a_swept_run_are_valid_svg() {
+    let dir = scratch("rep-plots");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let opts = RunOptions {
+        progress: Progress::Hidden,
+        ..RunOptions::default()
+    };
+    experiments::run(&exp, &SyntheticRunner, &opts).unwrap();
+    let out = dir.join("report");
+    let files = write_report(
+        &exp.output,
+        &out,
+        &ReportOptions::from_manifest(&exp.output).unwrap(),
+    )
+    .unwrap();
+    let plots = out.join("plots");
+    for d in ["halfcheetah-medium", "hopper-medium"] {
+        assert_valid_svg(&plots.join(format!("density-{d}.svg")), &[d, "beam"]);
+        assert_valid_svg(&plots.join(format!("returns-{d}.svg")), &[d]);
+    }
+    assert_valid_svg(
+        &plots.join("ablation-pbs-delta.svg"),
+        &["log10(delta)", "alpha=0.25"],
+    );
+    assert_valid_svg(&plots.join("ablation-pbs-alpha.svg"), &["delta=0.1"]);
+    assert_valid_svg(&plots.join("beam-width.svg"), &["effective beam width"]);
+    assert_valid_svg(&plots.join("step-time.svg"), &["model", "solver", "env"]);
+    assert!(files.len() >= 4 + 4 + 2);
+    // Table columns follow config order: beam first, then the PBS grid.
+    let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(
+        md.starts_with("| dataset | beam | pbs[alpha=0.25,delta=0.1] |"),
+        "{md}"
+    );
+}

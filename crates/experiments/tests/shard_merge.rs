@@ -1,0 +1,112 @@
+//! Sharding and merging: the shards of a config partition its runs, and merging the shards'
+//! result directories reproduces an unsharded run record for record (apart from timings).
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use common::{scratch, setup, BASE};
+use experiments::testing::{validators, SyntheticRunner};
+use experiments::{Progress, RunOptions, Shard};
+
+fn opts(shard: Option<Shard>) -> RunOptions {
+    RunOptions {
+        shard,
+        progress: Progress::Hidden,
+        ..RunOptions::default()
+    }
+}
+
+#[test]
+fn shards_partition_the_runs_and_merge_equals_unsharded() {
+    let n = 3;
+    let whole_dir = scratch("whole");
+    let whole = experiments::load(&setup(&whole_dir, BASE), validators()).unwrap();
+    experiments::run(&whole, &SyntheticRunner, &opts(None)).unwrap();
+
+    let mut shard_dirs = Vec::new();
+    let mut seen = BTreeSet::new();
+    for i in 0..n {
+        // Each shard on "its own machine": separate directory and output.
+        let dir = scratch(&format!("shard{i}"));
+        let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+        let s = experiments::run(
+            &exp,
+            &SyntheticRunner,
+            &opts(Some(Shard { index: i, count: n })),
+        )
+        .unwrap();
+        assert!(s.completed > 0, "shard {i} is empty");
+        for id in experiments::store::read_all(&exp.output)
+            .unwrap()
+            .into_keys()
+        {
+            assert!(seen.insert(id.clone()), "run {id} in two shards");
+            assert_eq!(experiments::shard::shard_of(&id, n), i);
+        }
+        shard_dirs.push(exp.output.clone());
+    }
+    assert_eq!(seen.len(), 42);
+
+    let merged = scratch("merged").join("out");
+    let s = experiments::merge::merge(&shard_dirs, &merged).unwrap();
+    assert_eq!((s.records, s.added, s.duplicates), (42, 42, 0));
+    let a = experiments::store::read_all(&whole.output).unwrap();
+    let b = experiments::store::read_all(&merged).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (id, x) in &a {
+        assert_eq!(
+            x.record.without_timing(),
+            b[id].record.without_timing(),
+            "run {id}"
+        );
+    }
+    assert!(merged.join("manifest.json").exists());
+
+    // Merging again is a no-op; merging an overlapping directory counts duplicates.
+    let s = experiments::merge::merge(&shard_dirs, &merged).unwrap();
+    assert_eq!((s.records, s.added), (42, 0));
+    let s = experiments::merge::merge(std::slice::from_ref(&whole.output), &merged).unwrap();
+    assert_eq!((s.records, s.added, s.duplicates), (42, 0, 42));
+}
+
+#[test]
+fn conflicting_duplicates_are_refused() {
+    let a = scratch("conf-a");
+    let b = scratch("conf-b");
+    let ea = experiments::load(&setup(&a, BASE), validators()).unwrap();
+    let eb = experiments::load(&setup(&b, BASE), validators()).unwrap();
+    experiments::run(&ea, &SyntheticRunner, &opts(None)).unwrap();
+    experiments::run(&eb, &SyntheticRunner, &opts(None)).unwrap();
+    // Tamper with one return in b: same run id, different result.
+    let f = &experiments::store::record_files(&eb.output).unwrap()[0];
+    let text = std::fs::read_to_string(f).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut rec: serde_json::Value = serde_json::from_str(&lines[0]).unwrap();
+    rec["raw_return"] = serde_json::json!(-1.0);
+    lines[0] = rec.to_string();
+    std::fs::write(f, lines.join("\n") + "\n").unwrap();
+    let err =
+        experiments::merge::merge(&[ea.output.clone(), eb.output.clone()], &scratch("conf-m"))
+            .unwrap_err();
+    assert!(err.to_string().contains("conflicting records"), "{err}");
+}
+
+#[test]
+fn sharded_runs_can_share_one_output_directory() {
+    let dir = scratch("shared-out");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    for i in 0..4 {
+        experiments::run(
+            &exp,
+            &SyntheticRunner,
+            &opts(Some(Shard { index: i, count: 4 })),
+        )
+        .unwrap();
+    }
+    let counts = common::raw_counts(&exp.output);
+    assert_eq!(counts.len(), 42);
+    assert!(counts.values().all(|&c| c == 1));
+    let s = experiments::run(&exp, &SyntheticRunner, &opts(None)).unwrap();
+    assert_eq!(s.completed, 0);
+}
