@@ -73,11 +73,12 @@ class TrainConfig:
 PRESETS = {
     # TT's sizes and schedule, meant for a GPU.
     "paper": TrainConfig(),
-    # Small enough for 2 CPU cores: 2 layers of 64, batch 64, 8 "epochs" of 250 steps (2000 steps,
-    # each epoch a random subsample of 16k windows). Measured ~2 s per step at D = 25 with the
-    # 2 cores shared by other jobs, so at most ~70 min; the cosine decay spans the whole run.
+    # Small enough for 2 CPU cores: 2 layers of 64, batch 64, 6 "epochs" of 250 steps (1500 steps,
+    # each epoch a random 16k-window slice of a shuffled order). `python -m tt.bench` measured
+    # 2.8 s per step at D = 25 with the 2 cores shared by other jobs (load ~6): ~70 min a run;
+    # the cosine decay spans the whole run.
     "cpu": TrainConfig(
-        n_layer=2, n_head=2, n_embd=64, batch_size=64, epochs=8, steps_per_epoch=250,
+        n_layer=2, n_head=2, n_embd=64, batch_size=64, epochs=6, steps_per_epoch=250,
         decay_epochs=None, heldout_windows=1024,
     ),
 }

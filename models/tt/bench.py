@@ -1,0 +1,65 @@
+"""Time one optimisation step of each training preset (random tokens, TT's loss) and print a table.
+
+    PYTHONPATH=models python -m tt.bench [--obs-dim 17 --act-dim 6 --steps 3 --device cpu]
+
+Used to size the presets: a run of the preset takes about (steps) x (seconds per step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import torch
+
+from .model import GPT
+from .train import PRESETS, make_optimizer, model_config
+
+
+def step_seconds(name: str, obs_dim: int, act_dim: int, steps: int, device: str) -> float:
+    cfg = PRESETS[name]
+    torch.manual_seed(0)
+    model = GPT(model_config(cfg, obs_dim, act_dim)).to(device).train()
+    opt = make_optimizer(model, cfg)
+    t = model.cfg.block_size
+    x = torch.randint(0, cfg.vocab_size, (cfg.batch_size, t), device=device)
+    y = torch.randint(0, cfg.vocab_size, (cfg.batch_size, t), device=device)
+    mask = torch.ones(cfg.batch_size, t, device=device)
+    times = []
+    for _ in range(steps + 1):  # the first step warms up allocators and kernels
+        start = time.perf_counter()
+        loss = model.loss(x, y, mask)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times[1:])
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--obs-dim", type=int, default=17)
+    p.add_argument("--act-dim", type=int, default=6)
+    p.add_argument("--steps", type=int, default=3)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--presets", nargs="+", default=sorted(PRESETS))
+    args = p.parse_args(argv)
+    print(f"threads {torch.get_num_threads()}, device {args.device}, D = {args.obs_dim + args.act_dim + 2}")
+    print(f"{'preset':<8} {'layers x embd':>13} {'batch':>6} {'block':>6} {'s/step':>8} {'steps/run':>10} {'run (h)':>8}")
+    for name in args.presets:
+        cfg = PRESETS[name]
+        sec = step_seconds(name, args.obs_dim, args.act_dim, args.steps, args.device)
+        block = cfg.seq_len * (args.obs_dim + args.act_dim + 2) - 1
+        # the paper preset's step count depends on the dataset: shown for 1M windows (TT's rule: 50 epochs)
+        steps = cfg.epochs * cfg.steps_per_epoch if cfg.epochs and cfg.steps_per_epoch else 50 * (10**6 // cfg.batch_size)
+        print(f"{name:<8} {f'{cfg.n_layer} x {cfg.n_embd}':>13} {cfg.batch_size:>6} {block:>6} {sec:>8.3f} {steps:>10} {steps * sec / 3600:>8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
