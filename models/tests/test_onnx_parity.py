@@ -117,9 +117,10 @@ def test_reference_logits_cli(exported, small_model, tmp_path):
 
 
 @pytest.mark.parametrize("windows", [[[11]], [[]], [[0] * 70], [[1.5]], "x"])
-def test_reference_logits_rejects_bad_windows(exported, tmp_path, windows):
+def test_reference_logits_rejects_bad_windows(exported, tmp_path, windows, capsys):
+    from tt.reference_logits import main
+
     (tmp_path / "in.json").write_text(json.dumps({"windows": windows}))
-    r = run_cli("tt.reference_logits", "--model", str(exported), "--input", str(tmp_path / "in.json"),
-                "--output", str(tmp_path / "out.json"))
-    assert r.returncode == 2 and "bad input" in r.stderr
+    rc = main(["--model", str(exported), "--input", str(tmp_path / "in.json"), "--output", str(tmp_path / "out.json")])
+    assert rc == 2 and "bad input" in capsys.readouterr().err
     assert not (tmp_path / "out.json").exists()
