@@ -135,3 +135,24 @@ impl SlurmOptions {
         }
     }
 }
+
+/// Writes the script to `path` (mode 0755) and creates its log directory, which Slurm does
+/// not create itself (a task whose `--output` directory is missing fails at start).
+pub fn write_slurm_script(
+    o: &SlurmOptions,
+    path: &std::path::Path,
+) -> Result<(), crate::ExperimentError> {
+    let err = |path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| crate::ExperimentError::Write { path, source }
+    };
+    std::fs::create_dir_all(&o.log_dir).map_err(err(&o.log_dir))?;
+    crate::manifest::write_atomic(path, &slurm_script(o))?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755))
+            .map_err(err(path))?;
+    }
+    Ok(())
+}

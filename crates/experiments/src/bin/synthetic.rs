@@ -1,12 +1,12 @@
 //! Runs experiment configs with the synthetic workload, through the same library calls as
 //! the `pbs` binary: `run CONFIG [--shard i/n] [--threads k]`, `dry-run CONFIG`,
-//! `merge OUTPUT INPUT...`, `report RESULTS OUTDIR`, `slurm CONFIG SHARDS`.
+//! `merge OUTPUT INPUT...`, `report RESULTS OUTDIR`, `slurm CONFIG SHARDS [SCRIPT]`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use experiments::report::{write_report, ReportOptions};
-use experiments::slurm::{slurm_script, SlurmOptions};
+use experiments::slurm::{slurm_script, write_slurm_script, SlurmOptions};
 use experiments::testing::{validators, SyntheticRunner};
 use experiments::{Progress, RunOptions, Shard};
 
@@ -77,10 +77,14 @@ fn run(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
             let shards: u64 = arg(2)?.parse()?;
             let me = std::env::current_exe()?.display().to_string();
             let command = vec![me, "run".into(), config.display().to_string()];
-            print!(
-                "{}",
-                slurm_script(&SlurmOptions::for_experiment(&exp, shards, command))
-            );
+            let options = SlurmOptions::for_experiment(&exp, shards, command);
+            match args.get(3) {
+                Some(path) => {
+                    write_slurm_script(&options, &PathBuf::from(path))?;
+                    println!("{path}");
+                }
+                None => print!("{}", slurm_script(&options)),
+            }
         }
         _ => return Err(usage.into()),
     }
