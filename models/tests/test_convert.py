@@ -150,3 +150,16 @@ def test_convert_errors(tt_checkpoint, tmp_path):
         convert(src, tmp_path / "x", edges_file=bad)
     assert main(["--checkpoint", str(tmp_path), "--out", str(tmp_path / "y"), "--edges", str(bad)]) == 2
     assert not (tmp_path / "x" / "model.json").exists()
+
+
+def test_convert_with_saved_edges(tt_checkpoint, tmp_path):
+    src, _, states, _ = tt_checkpoint
+    edges = np.sort(np.random.default_rng(5).standard_normal((7, 11)), axis=1)
+    (tmp_path / "edges.json").write_text(json.dumps(edges.tolist()))
+    assert main(["--checkpoint", str(src), "--out", str(tmp_path / "o"), "--edges", str(tmp_path / "edges.json"),
+                 "--epoch", "8"]) == 0
+    meta = json.loads((tmp_path / "o" / "model.json").read_text())
+    assert np.array_equal(np.array(meta["bin_edges"]), edges) and meta["training"]["epoch"] == 8
+    assert meta["discount"] == 0.99 and meta["dataset"]["sha256"] is None
+    saved = torch.load(tmp_path / "o" / "state.pt", weights_only=False)["state_dict"]
+    assert torch.equal(saved["head.weight"], states[8]["head.weight"])
