@@ -112,9 +112,31 @@ struct Data<'a> {
     rho: f64,
     two_delta: f64,
     two_alpha: f64,
+    /// Largest diagonal entry of `Q`.
+    max_diag: f64,
 }
 
-impl Data<'_> {
+impl<'a> Data<'a> {
+    fn new(p: &'a PortfolioProblem) -> Self {
+        let two_delta = 2.0 * p.delta();
+        let two_alpha = 2.0 * p.alpha();
+        let max_diag = p
+            .u()
+            .iter()
+            .map(|ui| two_delta * ui * ui + two_alpha)
+            .fold(0.0, f64::max);
+        // Any rho > 0 is exact; the largest diagonal keeps the factor's scale that of Q.
+        let rho = if max_diag > 0.0 { max_diag } else { 1.0 };
+        Self {
+            p,
+            n: p.len(),
+            rho,
+            two_delta,
+            two_alpha,
+            max_diag,
+        }
+    }
+
     fn qt(&self, i: usize, j: usize) -> f64 {
         let u = self.p.u();
         let mut q = self.two_delta * u[i] * u[j] * self.p.similarity_row(i)[j] + self.rho;
@@ -147,22 +169,9 @@ impl Workspace {
     ) -> Result<(Vec<f64>, usize), SolveError> {
         let n = problem.len();
         self.reset(n);
-        let mu = problem.mu();
-        let u = problem.u();
-        let two_delta = 2.0 * problem.delta();
-        let two_alpha = 2.0 * problem.alpha();
-        let max_diag = u
-            .iter()
-            .map(|ui| two_delta * ui * ui + two_alpha)
-            .fold(0.0, f64::max);
-        let rho = if max_diag > 0.0 { max_diag } else { 1.0 };
-        let data = Data {
-            p: problem,
-            n,
-            rho,
-            two_delta,
-            two_alpha,
-        };
+        let data = Data::new(problem);
+        let (mu, u) = (problem.mu(), problem.u());
+        let (two_delta, two_alpha, max_diag) = (data.two_delta, data.two_alpha, data.max_diag);
         let (mu_min, mu_max) = mu
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &m| {
@@ -223,7 +232,9 @@ impl Workspace {
             }
             self.enter(&data, j)?;
         }
-        Ok((self.w.clone(), iterations))
+        // The support weights sum to one up to rounding; make it exact.
+        let total: f64 = self.w.iter().sum();
+        Ok((self.w.iter().map(|w| w / total).collect(), iterations))
     }
 
     /// Solves the equality-constrained problem on the support into `target`.
@@ -231,8 +242,15 @@ impl Workspace {
         let k = self.support.len();
         let n = data.n;
         let mu = data.p.mu();
+        // Returns enter relative to the best one on the support: the budget constraint makes
+        // that shift exact, and it avoids cancellation in `a + nu b` when `mu / Q` is large.
+        let shift = self
+            .support
+            .iter()
+            .map(|&i| mu[i])
+            .fold(f64::NEG_INFINITY, f64::max);
         self.a.clear();
-        self.a.extend(self.support.iter().map(|&i| mu[i]));
+        self.a.extend(self.support.iter().map(|&i| mu[i] - shift));
         self.b.clear();
         self.b.resize(k, 1.0);
         cholesky_solve(&self.l, n, k, &mut self.a);
@@ -397,4 +415,93 @@ fn backward(l: &[f64], n: usize, k: usize, y: &mut [f64]) {
 fn cholesky_solve(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
     forward(l, n, k, b);
     backward(l, n, k, b);
+}
+
+#[cfg(test)]
+mod tests {
+    //! The factor updates and the zero-curvature swap, checked against fresh factorisations
+    //! and the exact answers of constructed cases.
+    use super::*;
+    use ndarray::Array2;
+
+    fn problem(n: usize, seed: u64, alpha: f64) -> PortfolioProblem {
+        crate::instances::BeamTree {
+            candidates: n,
+            ..Default::default()
+        }
+        .problem(seed, 1.0, alpha)
+        .unwrap()
+    }
+
+    /// Dense Cholesky of `Qt_FF` from scratch (textbook algorithm, independent of the updates).
+    fn fresh_factor(data: &Data<'_>, support: &[usize]) -> Vec<f64> {
+        let k = support.len();
+        let mut l = vec![0.0; k * k];
+        for i in 0..k {
+            for j in 0..=i {
+                let mut s = data.qt(support[i], support[j]);
+                for c in 0..j {
+                    s -= l[i * k + c] * l[j * k + c];
+                }
+                l[i * k + j] = if i == j { s.sqrt() } else { s / l[j * k + j] };
+            }
+        }
+        l
+    }
+
+    fn assert_factor_matches(ws: &Workspace, data: &Data<'_>) {
+        let k = ws.support.len();
+        let fresh = fresh_factor(data, &ws.support);
+        for i in 0..k {
+            for j in 0..=i {
+                let (a, b) = (ws.l[i * data.n + j], fresh[i * k + j]);
+                assert!(
+                    (a - b).abs() < 1e-12 * (1.0 + b.abs()),
+                    "L[{i},{j}] {a} vs {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn appends_and_downdates_match_a_fresh_factorisation() {
+        let p = problem(12, 3, 0.1);
+        let data = Data::new(&p);
+        let mut ws = Workspace::default();
+        ws.reset(p.len());
+        ws.support.push(0);
+        ws.in_support[0] = true;
+        ws.l[0] = data.qt(0, 0).sqrt();
+        for j in 1..10 {
+            ws.enter(&data, j).unwrap();
+            assert_factor_matches(&ws, &data);
+        }
+        for p_remove in [4, 0, 6, 2] {
+            ws.remove(p_remove, data.n);
+            assert_factor_matches(&ws, &data);
+        }
+        assert_eq!(ws.support, vec![1, 2, 5, 6, 7, 9]);
+    }
+
+    #[test]
+    fn zero_pivot_swaps_an_exact_duplicate() {
+        // Candidates 0 and 1 are identical but for the return; alpha = 0, so their Hessian
+        // columns coincide and entering 1 beside 0 has a zero pivot: weight must move to 1.
+        let s = Array2::from_shape_vec((3, 3), vec![1.0, 1.0, 0.2, 1.0, 1.0, 0.2, 0.2, 0.2, 1.0])
+            .unwrap();
+        let p =
+            PortfolioProblem::new(vec![0.5, 0.6, 0.1], vec![0.3, 0.3, 0.4], s, 1.0, 0.0).unwrap();
+        let data = Data::new(&p);
+        let mut ws = Workspace::default();
+        ws.reset(3);
+        ws.support.push(0);
+        ws.in_support[0] = true;
+        ws.w[0] = 1.0;
+        ws.l[0] = data.qt(0, 0).sqrt();
+        ws.enter(&data, 1).unwrap();
+        assert_eq!(ws.support, vec![1]);
+        assert_eq!((ws.w[0], ws.w[2]), (0.0, 0.0));
+        assert!((ws.w[1] - 1.0).abs() < 1e-15);
+        assert_factor_matches(&ws, &data);
+    }
 }

@@ -2,6 +2,8 @@
 //! the convex problem, derived by hand: on the support {0, 1} stationarity gives
 //! `w = (59/112, 53/112, 0)`, and candidate 2's reduced cost is positive.
 
+#![allow(clippy::needless_range_loop)] // index loops mirror the formulas
+
 use ndarray::array;
 use portfolio::{BackendKind, PortfolioProblem};
 

@@ -1,0 +1,201 @@
+//! Bad problem data is rejected with an error that names the input and the reason; a
+//! backend that stops early reports its status instead of returning weights.
+
+use ndarray::{array, Array2};
+use portfolio::{
+    BackendKind, ClarabelBackend, NativeBackend, OsqpBackend, PortfolioProblem, ProblemError,
+    QpBackend, SolveError, SolveStatus,
+};
+
+fn s2() -> Array2<f64> {
+    array![[1.0, 0.5], [0.5, 1.0]]
+}
+
+fn make(
+    mu: Vec<f64>,
+    u: Vec<f64>,
+    s: Array2<f64>,
+    delta: f64,
+    alpha: f64,
+) -> Result<PortfolioProblem, ProblemError> {
+    PortfolioProblem::new(mu, u, s, delta, alpha)
+}
+
+#[test]
+fn invalid_inputs_name_the_problem() {
+    use ProblemError::*;
+    assert_eq!(
+        make(vec![], vec![], Array2::zeros((0, 0)), 1.0, 0.1),
+        Err(Empty)
+    );
+    assert_eq!(
+        make(vec![0.0; 2], vec![1.0], s2(), 1.0, 0.1),
+        Err(SizeMismatch {
+            mu: 2,
+            u: 1,
+            rows: 2,
+            cols: 2
+        })
+    );
+    assert_eq!(
+        make(vec![0.0; 3], vec![1.0; 3], s2(), 1.0, 0.1),
+        Err(SizeMismatch {
+            mu: 3,
+            u: 3,
+            rows: 2,
+            cols: 2
+        })
+    );
+    assert!(matches!(
+        make(vec![0.0, f64::NAN], vec![1.0; 2], s2(), 1.0, 0.1),
+        Err(NonFiniteMu { index: 1, .. })
+    ));
+    assert_eq!(
+        make(vec![f64::INFINITY, 0.0], vec![1.0; 2], s2(), 1.0, 0.1),
+        Err(NonFiniteMu {
+            index: 0,
+            value: f64::INFINITY
+        })
+    );
+    assert!(matches!(
+        make(vec![0.0; 2], vec![f64::NAN, 1.0], s2(), 1.0, 0.1),
+        Err(NonFiniteStd { index: 0, .. })
+    ));
+    assert_eq!(
+        make(vec![0.0; 2], vec![1.0, -0.5], s2(), 1.0, 0.1),
+        Err(NegativeStd {
+            index: 1,
+            value: -0.5
+        })
+    );
+    assert_eq!(
+        make(
+            vec![0.0; 2],
+            vec![1.0; 2],
+            array![[1.0, 0.5], [0.4, 1.0]],
+            1.0,
+            0.1
+        ),
+        Err(NotSymmetric {
+            row: 0,
+            col: 1,
+            upper: 0.5,
+            lower: 0.4
+        })
+    );
+    assert_eq!(
+        make(
+            vec![0.0; 2],
+            vec![1.0; 2],
+            array![[1.0, 0.5], [0.5, 0.9]],
+            1.0,
+            0.1
+        ),
+        Err(NotUnitDiagonal {
+            index: 1,
+            value: 0.9
+        })
+    );
+    assert_eq!(
+        make(
+            vec![0.0; 2],
+            vec![1.0; 2],
+            array![[1.0, 1.5], [1.5, 1.0]],
+            1.0,
+            0.1
+        ),
+        Err(SimilarityOutOfRange {
+            row: 0,
+            col: 1,
+            value: 1.5
+        })
+    );
+    assert!(matches!(
+        make(
+            vec![0.0; 2],
+            vec![1.0; 2],
+            array![[1.0, f64::NAN], [f64::NAN, 1.0]],
+            1.0,
+            0.1
+        ),
+        Err(NonFiniteSimilarity { row: 0, col: 1, .. })
+    ));
+    assert_eq!(
+        make(vec![0.0; 2], vec![1.0; 2], s2(), -1.0, 0.1),
+        Err(InvalidDelta(-1.0))
+    );
+    assert_eq!(
+        make(vec![0.0; 2], vec![1.0; 2], s2(), 1.0, -0.1),
+        Err(InvalidAlpha(-0.1))
+    );
+    assert!(matches!(
+        make(vec![0.0; 2], vec![1.0; 2], s2(), f64::NAN, 0.1),
+        Err(InvalidDelta(_))
+    ));
+    // The messages say what and why.
+    let msg = make(vec![0.0; 2], vec![1.0, -0.5], s2(), 1.0, 0.1)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("u[1]") && msg.contains("negative"), "{msg}");
+}
+
+#[test]
+fn backend_names_round_trip_through_toml_and_from_str() {
+    #[derive(serde::Deserialize, serde::Serialize)]
+    struct Cfg {
+        backend: BackendKind,
+    }
+    for kind in BackendKind::ALL {
+        let text = toml::to_string(&Cfg { backend: kind }).unwrap();
+        assert_eq!(text.trim(), format!("backend = \"{kind}\""));
+        assert_eq!(toml::from_str::<Cfg>(&text).unwrap().backend, kind);
+        assert_eq!(kind.to_string().parse::<BackendKind>().unwrap(), kind);
+        assert_eq!(kind.build().name(), kind.name());
+    }
+    assert!("gurobi"
+        .parse::<BackendKind>()
+        .unwrap_err()
+        .to_string()
+        .contains("gurobi"));
+    assert!(toml::from_str::<Cfg>("backend = \"Native\"").is_err());
+}
+
+#[test]
+fn non_convergence_is_reported_not_hidden() {
+    let p = portfolio::instances::BeamTree {
+        candidates: 30,
+        ..Default::default()
+    }
+    .problem(7, 1.0, 0.1)
+    .unwrap();
+    let capped: [(Box<dyn QpBackend>, SolveStatus); 3] = [
+        (
+            Box::new(NativeBackend::default().with_max_iterations(1)),
+            SolveStatus::MaxIterations,
+        ),
+        (
+            Box::new(ClarabelBackend { max_iterations: 1 }),
+            SolveStatus::MaxIterations,
+        ),
+        (
+            Box::new(OsqpBackend {
+                max_iterations: 1,
+                ..OsqpBackend::default()
+            }),
+            SolveStatus::MaxIterations,
+        ),
+    ];
+    for (backend, expected) in capped {
+        match backend.solve(&p) {
+            Err(SolveError::NotConverged {
+                backend: name,
+                status,
+                ..
+            }) => {
+                assert_eq!(name, backend.name());
+                assert_eq!(status, expected, "{name}");
+            }
+            other => panic!("{}: expected NotConverged, got {other:?}", backend.name()),
+        }
+    }
+}
