@@ -326,6 +326,9 @@ def build(args: argparse.Namespace) -> dict:
         dest.mkdir(parents=True, exist_ok=True)
         if policy_file is not None and not args.policy:
             shutil.copyfile(policy_file, dest / f"{kind}.npz")
+        if run is not None:
+            # The run's learning curve (every snapshot's evaluation) travels with the policies.
+            shutil.copyfile(run / "manifest.json", dest / "sac_run.json")
         write_json(dest / f"{kind}.dataset.json", manifest)
     log.info(
         "%s: %d transitions, %d episodes, whole-episode return %s",
