@@ -123,7 +123,7 @@ impl Plan {
 /// [`expand`](Decoder::expand) to change which beams get children, and
 /// [`select`](Decoder::select) to change which final beam supplies the plan. See
 /// `docs/writing-a-decoder.md`.
-pub trait Decoder: Send {
+pub trait Decoder: Send + std::fmt::Debug {
     /// Registry name (e.g. `"beam"`).
     fn name(&self) -> &'static str;
 

@@ -123,6 +123,20 @@ impl std::fmt::Debug for Pbs {
 impl Pbs {
     /// PBS with validated parameters.
     pub fn new(search: &TtSearchParams, params: &PbsParams) -> Result<Self, ConfigError> {
+        let backends = std::iter::once(params.backend)
+            .chain(params.retry_backends.iter().copied())
+            .map(BackendKind::build)
+            .collect();
+        Self::with_backends(search, params, backends)
+    }
+
+    /// PBS with an explicit backend chain (tried in order), e.g. a custom [`QpBackend`];
+    /// `params.backend` and `params.retry_backends` are then ignored.
+    pub fn with_backends(
+        search: &TtSearchParams,
+        params: &PbsParams,
+        backends: Vec<Box<dyn QpBackend>>,
+    ) -> Result<Self, ConfigError> {
         let config = search.build("pbs")?;
         for (field, x) in [("delta", params.delta), ("alpha", params.alpha)] {
             if !(x.is_finite() && x >= 0.0) {
@@ -133,10 +147,13 @@ impl Pbs {
                 ));
             }
         }
-        let backends = std::iter::once(params.backend)
-            .chain(params.retry_backends.iter().copied())
-            .map(BackendKind::build)
-            .collect();
+        if backends.is_empty() {
+            return Err(value_err(
+                "pbs",
+                "backend",
+                "at least one backend is needed",
+            ));
+        }
         Ok(Self {
             config,
             params: params.clone(),

@@ -1,0 +1,273 @@
+//! Every decoder on the closed-form test model (`common/mod.rs`): equivalences, the PBS limits
+//! derived from its QP's optimality conditions, reproducibility, error propagation.
+
+mod common;
+
+use common::*;
+use decoders::pbs::{FailurePolicy, PbsParams};
+use decoders::{build_decoder, DecodeError, Decoder, Pbs, PlanRng};
+use rand::SeedableRng;
+use std::sync::Arc;
+use tt_model::testing::ClosedFormModel;
+
+fn plan(name: &str, params: &str, seed: u64) -> (decoders::Plan, decoders::PlanDiagnostics) {
+    let mut d = build_decoder(name, table(params)).unwrap();
+    let mut rng = PlanRng::seed_from_u64(seed);
+    d.plan(&mut model(), &heads(), &[0], &mut rng).unwrap()
+}
+
+/// Diverse beam search with one group has no penalty and one top-b prune: it must equal beam
+/// search draw for draw (same seed, same RNG consumption).
+#[test]
+fn diverse_beam_with_one_group_is_beam_search() {
+    let p = "horizon = 3\nbeam_width = 4\nn_expand = 3\ncdf_act = \"none\"";
+    for seed in 0..4 {
+        let (bp, bd) = plan("beam", p, seed);
+        let (dp, dd) = plan(
+            "diverse_beam",
+            &format!("{p}\ngroups = 1\ndiversity = 0.7"),
+            seed,
+        );
+        assert_eq!(bp, dp);
+        for (b, d) in bd.steps.iter().zip(&dd.steps) {
+            assert_eq!(b.scores, d.scores);
+            assert_eq!(b.kept, d.kept);
+        }
+    }
+}
+
+/// With two groups and a huge penalty, the second group must avoid the first group's action
+/// (the closed form says action 2 is best at s0; group 1 is pushed to action 3).
+#[test]
+fn diverse_beam_groups_avoid_each_others_actions() {
+    let (_, d) = plan(
+        "diverse_beam",
+        "horizon = 1\nbeam_width = 2\nn_expand = 16\ngroups = 2\ndiversity = 100",
+        5,
+    );
+    let kept = &d.steps[0].kept;
+    assert_eq!(kept.len(), 2);
+    let t0_best = er(0, 2) + 0.99 * ev(0, 2);
+    assert!((d.steps[0].returns[kept[0]] - t0_best).abs() < 1e-9);
+    let t0_other = er(0, 3) + 0.99 * ev(0, 3);
+    assert!((d.steps[0].returns[kept[1]] - t0_other).abs() < 1e-9);
+}
+
+/// Every registered decoder gives the same plan and diagnostics for the same seed.
+#[test]
+fn every_decoder_is_reproducible_for_a_fixed_seed() {
+    for name in decoders::decoder_names() {
+        let params = if name == "sampling" {
+            "horizon = 3\nsamples = 16"
+        } else {
+            "horizon = 3\nbeam_width = 4\nn_expand = 3\ncdf_act = \"none\""
+        };
+        let (p1, d1) = plan(name, params, 42);
+        let (p2, d2) = plan(name, params, 42);
+        assert_eq!(p1, p2, "{name}");
+        for (a, b) in d1.steps.iter().zip(&d2.steps) {
+            assert_eq!(a.scores, b.scores, "{name}");
+            assert_eq!(a.kept, b.kept, "{name}");
+        }
+    }
+}
+
+/// PBS with delta = 0 solves `min alpha w'w - mu'w` on the simplex: its KKT conditions give
+/// `w_i = max(0, mu_i - lambda) / (2 alpha)`, so for alpha far below the gap between the best
+/// and the second-best mean, all weight sits on the best candidates (copies of one sequence)
+/// and every sample picks them: effective beam width 1.
+#[test]
+fn pbs_with_no_risk_and_tiny_alpha_concentrates_on_the_best() {
+    let (p, d) = plan(
+        "pbs",
+        "horizon = 1\nbeam_width = 8\nn_expand = 4\ndelta = 0.0\nalpha = 1e-6",
+        9,
+    );
+    let step = &d.steps[0];
+    let port = step.portfolio.as_ref().expect("solved");
+    let best = er(0, 2) + 0.99 * ev(0, 2);
+    let on_best: f64 = port
+        .weights
+        .iter()
+        .zip(&port.mu)
+        .filter(|(_, m)| (*m - best).abs() < 1e-9)
+        .map(|(w, _)| w)
+        .sum();
+    assert!(on_best > 1.0 - 1e-9, "weight on the best: {on_best}");
+    assert_eq!(step.effective_beam_width, 1);
+    assert_eq!(p.tokens[1], 2);
+    assert_eq!(port.backend, "native");
+}
+
+/// With alpha dominating (`alpha w'w` with delta = 0), the KKT solution is
+/// `w_i = 1/N + (mu_i - mean mu) / (2 alpha)`: uniform within `max|mu - mean| / (2 alpha)`.
+/// Sampling with replacement then keeps actions in proportion to their share of the
+/// candidates (binomial, 5 standard deviations), not only the best one.
+#[test]
+fn pbs_with_large_alpha_samples_near_uniformly() {
+    let alpha = 1e4;
+    let (_, d) = plan(
+        "pbs",
+        &format!("horizon = 1\nbeam_width = 400\nn_expand = 1\ndelta = 0.0\nalpha = {alpha}"),
+        11,
+    );
+    let step = &d.steps[0];
+    let port = step.portfolio.as_ref().unwrap();
+    let n = port.weights.len() as f64;
+    let mean: f64 = port.mu.iter().sum::<f64>() / n;
+    let spread = port.mu.iter().map(|m| (m - mean).abs()).fold(0.0, f64::max);
+    let bound = spread / (2.0 * alpha) + 1e-9;
+    for w in &port.weights {
+        assert!(
+            (w - 1.0 / n).abs() <= bound,
+            "w = {w}, 1/N = {}, bound {bound}",
+            1.0 / n
+        );
+    }
+    let best = er(0, 2) + 0.99 * ev(0, 2);
+    let share = port.mu.iter().filter(|m| (*m - best).abs() < 1e-9).count() as f64 / n;
+    let kept_best = step
+        .kept
+        .iter()
+        .filter(|c| (step.returns[**c] - best).abs() < 1e-9)
+        .count() as f64;
+    let b = step.kept.len() as f64;
+    let sd = (b * share * (1.0 - share)).sqrt();
+    assert!(
+        (kept_best - b * share).abs() < 5.0 * sd,
+        "kept {kept_best} of {b}, share {share}"
+    );
+    assert!(step.effective_beam_width == 2);
+    assert!(step.distinct_candidates > 200);
+}
+
+/// A backend that always fails (a test double for a broken solver).
+struct Broken;
+
+impl portfolio::QpBackend for Broken {
+    fn name(&self) -> &'static str {
+        "broken"
+    }
+    fn solve(
+        &self,
+        _: &portfolio::PortfolioProblem,
+    ) -> Result<portfolio::Portfolio, portfolio::SolveError> {
+        Err(portfolio::SolveError::Setup {
+            backend: "broken",
+            reason: "always fails".into(),
+        })
+    }
+}
+
+fn pbs_with(backends: Vec<Box<dyn portfolio::QpBackend>>, on_failure: FailurePolicy) -> Pbs {
+    let search = decoders::config::TtSearchParams {
+        horizon: 2,
+        beam_width: 4,
+        n_expand: 2,
+        ..Default::default()
+    };
+    let params = PbsParams {
+        on_failure,
+        ..Default::default()
+    };
+    Pbs::with_backends(&search, &params, backends).unwrap()
+}
+
+/// Solver failures are never silent: a retry is recorded and the next backend's weights are
+/// used; when every backend fails, top-b is used for the step and recorded; with the `error`
+/// policy planning stops with an error naming the step and backend.
+#[test]
+fn pbs_solver_failures_follow_the_policy_and_are_recorded() {
+    let mut rng = PlanRng::seed_from_u64(0);
+    let mut retry = pbs_with(
+        vec![Box::new(Broken), portfolio::BackendKind::Native.build()],
+        FailurePolicy::TopB,
+    );
+    let (_, d) = retry.plan(&mut model(), &heads(), &[0], &mut rng).unwrap();
+    for s in &d.steps {
+        assert_eq!(s.solver_events.len(), 1);
+        assert_eq!(s.solver_events[0].action, "retry with native");
+        assert_eq!(s.portfolio.as_ref().unwrap().backend, "native");
+    }
+
+    let mut top_b = pbs_with(vec![Box::new(Broken)], FailurePolicy::TopB);
+    let (_, d) = top_b.plan(&mut model(), &heads(), &[0], &mut rng).unwrap();
+    assert_eq!(d.solver_events().count(), 2);
+    assert!(d.solver_events().all(|e| e.action == "fallback to top-b"));
+    assert!(d.steps.iter().all(|s| s.portfolio.is_none()));
+    // Top-b of the step: the kept candidates are the best by return.
+    let s0 = &d.steps[0];
+    assert_eq!(s0.kept, decoders::decoder::top_k_indices(&s0.returns, 4));
+
+    let mut strict = pbs_with(vec![Box::new(Broken)], FailurePolicy::Error);
+    let err = strict
+        .plan(&mut model(), &heads(), &[0], &mut rng)
+        .unwrap_err();
+    assert!(
+        matches!(err, DecodeError::Portfolio { step: 0, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("broken"), "{err}");
+}
+
+/// NaN logits from the model surface as a typed error naming the planning step.
+#[test]
+fn non_finite_logits_are_an_error_naming_the_step() {
+    let base = rule();
+    let nan_at_second_value: tt_model::testing::LogitFn = Arc::new(move |w, dim, out| {
+        base(w, dim, out);
+        if dim == 3 && w.len() > 4 {
+            out[0] = f32::NAN;
+        }
+    });
+    let mut m = ClosedFormModel::new(layout(), nan_at_second_value);
+    let mut d = build_decoder("beam", table("horizon = 3\nbeam_width = 2\nn_expand = 2")).unwrap();
+    let err = d
+        .plan(&mut m, &heads(), &[0], &mut PlanRng::seed_from_u64(0))
+        .unwrap_err();
+    match err {
+        DecodeError::Model {
+            step,
+            phase,
+            source,
+        } => {
+            assert_eq!((step, phase), (1, "reward"));
+            assert!(matches!(
+                source,
+                tt_model::ModelError::NonFiniteLogits { .. }
+            ));
+        }
+        other => panic!("unexpected {other}"),
+    }
+    // A prefix that is not whole transitions plus one observation.
+    let err = d
+        .plan(
+            &mut model(),
+            &heads(),
+            &[0, 1],
+            &mut PlanRng::seed_from_u64(0),
+        )
+        .unwrap_err();
+    assert!(matches!(err, DecodeError::InvalidPrefix(_)));
+}
+
+/// The sampling decoder keeps every trajectory and plans with the best return among them.
+#[test]
+fn sampling_keeps_all_and_returns_the_best() {
+    let (p, d) = plan("sampling", "horizon = 2\nsamples = 64", 3);
+    assert!(d.steps.iter().all(|s| s.kept.len() == 64));
+    let last = d.steps.last().unwrap();
+    let best = last
+        .returns
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(p.value, best);
+    // Without filters every action appears among 64 draws at step 0 (P(miss) < 1e-2 each).
+    let first = &d.steps[0];
+    let mut seen = std::collections::BTreeSet::new();
+    for r in &first.returns {
+        seen.insert((r * 1e6).round() as i64);
+    }
+    assert!(seen.len() >= 2);
+}
