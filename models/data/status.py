@@ -38,13 +38,29 @@ def print_table(data: Path) -> None:
             )
 
 
+def print_curve(data: Path, env: str) -> None:
+    """Markdown table of a SAC run's snapshot evaluations."""
+    m = json.loads((data / "sac" / env / "manifest.json").read_text())
+    print("| step | return (stochastic) | normalised | return (deterministic) | normalised |")
+    print("|---|---|---|---|---|")
+    for s in m["snapshots"]:
+        print(
+            f"| {s['step']} | {s['mean_stochastic']:.0f} | {s['normalized_stochastic']:.1f} | "
+            f"{s['mean_deterministic']:.0f} | {s['normalized_deterministic']:.1f} |"
+        )
+
+
 def main() -> None:
     """Command-line entry point."""
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "data"))
     p.add_argument("--table", action="store_true", help="print the datasets as a markdown table")
+    p.add_argument("--curve", metavar="ENV", help="print ENV's SAC learning curve as a table")
     args = p.parse_args()
     data = Path(args.data)
+    if args.curve:
+        print_curve(data, args.curve)
+        return
     if args.table:
         print_table(data)
         return
