@@ -173,6 +173,20 @@ def load_checkpoint(model, ckpt_dir: Path) -> dict:
     return state
 
 
+def rollback_manifest(manifest: dict, n: int, episode_open: bool) -> None:
+    """Bring a manifest back to a checkpoint holding `n` transitions, in place.
+
+    Entries past the checkpoint (written before a kill) describe steps that will be redone.
+    An episode still open at the checkpoint is cut by the resume: its position is recorded so
+    that medium-replay ends that episode there, as a truncation.
+    """
+    manifest["episodes"] = [e for e in manifest["episodes"] if e["end_step"] <= n]
+    manifest["snapshots"] = [s for s in manifest["snapshots"] if s["step"] <= n]
+    manifest["resume_cuts"] = [c for c in manifest["resume_cuts"] if c < n]
+    if episode_open:
+        manifest["resume_cuts"].append(n)
+
+
 def train(args: argparse.Namespace) -> dict:
     """Train (or resume) until `args.steps`; returns the manifest."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -206,17 +220,9 @@ def train(args: argparse.Namespace) -> dict:
     if (ckpt_dir / "state.pkl").exists():
         state = load_checkpoint(model, ckpt_dir)
         n = state["replay_n"]
-        # Episodes in progress at the checkpoint are cut: record where, so that medium-replay
-        # splits there (the last kept transition becomes a truncation).
-        if n > 0 and not model.replay_buffer.dones[n - 1].any():
-            if n not in manifest["resume_cuts"]:
-                manifest["resume_cuts"].append(n)
+        rollback_manifest(manifest, n, n > 0 and not model.replay_buffer.dones[n - 1].any())
         # Fresh env seed per resume point keeps resumed runs reproducible.
         model.env.seed(args.seed + 1 + model.num_timesteps)
-        # Episodes logged after the checkpoint were lost with the rolled-back steps.
-        manifest["episodes"] = [e for e in manifest["episodes"] if e["end_step"] <= n]
-        manifest["snapshots"] = [s for s in manifest["snapshots"] if s["step"] <= n]
-        manifest["resume_cuts"] = [c for c in manifest["resume_cuts"] if c <= n]
         log.info("resumed %s at step %d", args.env, model.num_timesteps)
     episodes = manifest["episodes"]
 

@@ -258,3 +258,25 @@ def test_reader_d4rl_without_timeouts_and_bad_files(tmp_path):
         reader.load_d4rl_hdf5(tmp_path / "bad.hdf5")
     with pytest.raises(reader.DatasetFormatError, match="no Minari"):
         reader.load(tmp_path / "nowhere")
+
+
+def test_rollback_manifest_after_a_kill():
+    # Compared against: a hand-written manifest of a run killed after step 25 with its last
+    # checkpoint at 20 (entries past 20 must go; the open episode at 20 becomes a cut).
+    from data.train_sac import rollback_manifest
+
+    m = {
+        "episodes": [{"end_step": 12}, {"end_step": 20}, {"end_step": 24}],
+        "snapshots": [{"step": 10}, {"step": 20}, {"step": 30}],
+        "resume_cuts": [5, 20, 28],
+    }
+    rollback_manifest(m, 20, episode_open=False)
+    assert m == {
+        "episodes": [{"end_step": 12}, {"end_step": 20}],
+        "snapshots": [{"step": 10}, {"step": 20}],
+        "resume_cuts": [5],
+    }
+    rollback_manifest(m, 20, episode_open=True)
+    assert m["resume_cuts"] == [5, 20]
+    rollback_manifest(m, 20, episode_open=True)
+    assert m["resume_cuts"] == [5, 20]
