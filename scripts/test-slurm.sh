@@ -11,7 +11,9 @@ fi
 for tool in slurmctld slurmd sbatch munged mungekey; do
     if ! command -v "$tool" >/dev/null 2>&1; then
         echo "== installing Slurm and munge"
-        DEBIAN_FRONTEND=noninteractive apt-get install -y slurmctld slurmd slurm-client munge >/dev/null
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get install -y slurmctld slurmd slurm-client munge >/dev/null \
+            || { apt-get update >/dev/null && apt-get install -y slurmctld slurmd slurm-client munge >/dev/null; }
         break
     fi
 done

@@ -85,36 +85,6 @@ pub fn slurm_script(o: &SlurmOptions) -> String {
     s
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn script_has_array_and_shard_command() {
-        let o = SlurmOptions {
-            shards: 4,
-            command: vec!["pbs".into(), "run".into(), "my exp.toml".into()],
-            job_name: "abl".into(),
-            log_dir: "logs".into(),
-            workdir: "/w".into(),
-            cpus_per_task: 2,
-            partition: Some("gpu".into()),
-            time: None,
-            mem: None,
-            max_parallel: Some(2),
-            extra_sbatch: vec![],
-        };
-        let s = slurm_script(&o);
-        assert!(s.contains("#SBATCH --array=0-3%2\n"));
-        assert!(s.contains("#SBATCH --partition=gpu\n"));
-        assert!(
-            s.contains("exec pbs run 'my exp.toml' --shard \"${SLURM_ARRAY_TASK_ID}/4\"\n"),
-            "{s}"
-        );
-        assert_eq!(shell_quote("it's"), "'it'\\''s'");
-    }
-}
-
 impl SlurmOptions {
     /// Defaults for `exp`: job name from the experiment, logs in `<output>/slurm`, one CPU per
     /// configured thread, working directory the current one. `command` is the program and
@@ -155,4 +125,34 @@ pub fn write_slurm_script(
             .map_err(err(path))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn script_has_array_and_shard_command() {
+        let o = SlurmOptions {
+            shards: 4,
+            command: vec!["pbs".into(), "run".into(), "my exp.toml".into()],
+            job_name: "abl".into(),
+            log_dir: "logs".into(),
+            workdir: "/w".into(),
+            cpus_per_task: 2,
+            partition: Some("gpu".into()),
+            time: None,
+            mem: None,
+            max_parallel: Some(2),
+            extra_sbatch: vec![],
+        };
+        let s = slurm_script(&o);
+        assert!(s.contains("#SBATCH --array=0-3%2\n"));
+        assert!(s.contains("#SBATCH --partition=gpu\n"));
+        assert!(
+            s.contains("exec pbs run 'my exp.toml' --shard \"${SLURM_ARRAY_TASK_ID}/4\"\n"),
+            "{s}"
+        );
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+    }
 }
