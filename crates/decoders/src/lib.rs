@@ -21,6 +21,7 @@ mod error;
 pub mod filters;
 pub mod moments;
 pub mod pbs;
+mod planner;
 pub mod registry;
 pub mod sampling;
 mod search;
@@ -32,6 +33,7 @@ pub use diverse_beam::DiverseBeam;
 pub use error::{ConfigError, DecodeError};
 pub use moments::ValueHeads;
 pub use pbs::Pbs;
+pub use planner::{Planner, PlannerConfig, VALUE_PLACEHOLDER};
 pub use registry::{
     build_decoder, build_decoder_from_table, decoder_names, DecoderEntry, REGISTRY,
 };
