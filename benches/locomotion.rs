@@ -3,8 +3,10 @@
 //!
 //! Both sides step with pre-drawn float32 actions uniform in [-1, 1], one thread, resetting when
 //! an episode ends; each figure is the best of `LOCOMOTION_BENCH_REPEATS` (3) runs of
-//! `LOCOMOTION_BENCH_STEPS` (50,000) steps. Needs PBS_GYM_ASSETS and PBS_PYTHON (set for cargo by
-//! scripts/setup.sh).
+//! `LOCOMOTION_BENCH_STEPS` (50,000) steps, the two sides taking turns. Rates are given per
+//! second of wall-clock time and per second of the stepping thread's CPU time (Linux; the latter
+//! stays comparable when other jobs share the cores). Needs PBS_GYM_ASSETS and PBS_PYTHON (set
+//! for cargo by scripts/setup.sh).
 
 use std::collections::HashMap;
 use std::process::Command;
@@ -14,6 +16,23 @@ use locomotion::{EnvFactory, EnvId};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Best rates seen: (wall-clock, CPU time) steps per second.
+#[derive(Clone, Copy, Default)]
+struct Rates {
+    wall: f64,
+    cpu: Option<f64>,
+}
+
+impl Rates {
+    fn keep_best(&mut self, other: Rates) {
+        self.wall = self.wall.max(other.wall);
+        self.cpu = match (self.cpu, other.cpu) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
+    }
+}
+
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name)
         .ok()
@@ -21,7 +40,14 @@ fn env_usize(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-fn rust_steps_per_second(factory: &EnvFactory, steps: usize, seed: u64) -> f64 {
+/// CPU time this thread has run, in seconds (the scheduler's own account; Linux only).
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+fn rust_rates(factory: &EnvFactory, steps: usize, seed: u64) -> Rates {
     let mut env = factory.make();
     let dim = env.action_dim();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -30,7 +56,7 @@ fn rust_steps_per_second(factory: &EnvFactory, steps: usize, seed: u64) -> f64 {
         .collect();
     let mut episode_seed = seed * 1_000_003;
     env.reset(episode_seed);
-    let start = Instant::now();
+    let (start, start_cpu) = (Instant::now(), thread_cpu_seconds());
     for action in actions.chunks_exact(dim) {
         let step = env.step_f32(action).expect("valid action");
         if step.outcome.is_done() {
@@ -38,14 +64,17 @@ fn rust_steps_per_second(factory: &EnvFactory, steps: usize, seed: u64) -> f64 {
             env.reset(episode_seed);
         }
     }
-    steps as f64 / start.elapsed().as_secs_f64()
+    let wall = start.elapsed().as_secs_f64();
+    let cpu = start_cpu
+        .zip(thread_cpu_seconds())
+        .map(|(a, b)| steps as f64 / (b - a));
+    Rates {
+        wall: steps as f64 / wall,
+        cpu,
+    }
 }
 
-fn gymnasium_steps_per_second(
-    ids: &[EnvId],
-    steps: usize,
-    repeats: usize,
-) -> Result<HashMap<String, f64>, String> {
+fn gymnasium_rates(ids: &[EnvId], steps: usize) -> Result<HashMap<String, Rates>, String> {
     let python = std::env::var("PBS_PYTHON").map_err(|_| "PBS_PYTHON is not set".to_string())?;
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -53,8 +82,7 @@ fn gymnasium_steps_per_second(
     );
     let out = Command::new(python)
         .arg(script)
-        .args(["--steps", &steps.to_string()])
-        .args(["--repeats", &repeats.to_string()])
+        .args(["--steps", &steps.to_string(), "--repeats", "1"])
         .args(ids.iter().map(|id| id.to_string()))
         .output()
         .map_err(|e| format!("could not run {script}: {e}"))?;
@@ -65,14 +93,24 @@ fn gymnasium_steps_per_second(
     for line in String::from_utf8_lossy(&out.stdout).lines() {
         let v: serde_json::Value = serde_json::from_str(line).map_err(|e| e.to_string())?;
         let id = v["env"].as_str().ok_or("missing env")?.to_string();
-        rates.insert(id, v["steps_per_s"].as_f64().ok_or("missing steps_per_s")?);
+        let wall = v["steps_per_s"].as_f64().ok_or("missing steps_per_s")?;
+        let cpu = v["cpu_steps_per_s"].as_f64();
+        rates.insert(id, Rates { wall, cpu });
     }
     Ok(rates)
 }
 
+fn cell(x: Option<f64>) -> String {
+    x.map_or("n/a".into(), |v| format!("{v:.0}"))
+}
+
+fn ratio(a: Option<f64>, b: Option<f64>) -> String {
+    a.zip(b)
+        .map_or("n/a".into(), |(a, b)| format!("{:.2}x", a / b))
+}
+
 fn main() {
-    // `cargo test --benches` runs bench binaries with no arguments besides --bench; only a real
-    // `cargo bench` run measures.
+    // `cargo test --benches` runs bench binaries without `--bench`; only `cargo bench` measures.
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
@@ -80,38 +118,44 @@ fn main() {
     let repeats = env_usize("LOCOMOTION_BENCH_REPEATS", 3).max(1);
     let assets = std::env::var("PBS_GYM_ASSETS").expect("PBS_GYM_ASSETS is not set");
     let ids = &EnvId::ALL[..3];
+    let factories: Vec<EnvFactory> = ids
+        .iter()
+        .map(|&id| EnvFactory::new(id, &assets).expect("load model"))
+        .collect();
 
-    let mut rust = Vec::new();
-    for &id in ids {
-        let factory = EnvFactory::new(id, &assets).expect("load model");
-        let best = (0..repeats as u64)
-            .map(|r| rust_steps_per_second(&factory, steps, r))
-            .fold(0.0, f64::max);
-        rust.push(best);
+    // Rust and Python take turns, one repeat each, so that both see the same machine load.
+    let mut rust = vec![Rates::default(); ids.len()];
+    let mut gym: HashMap<String, Rates> = HashMap::new();
+    for r in 0..repeats {
+        for (best, factory) in rust.iter_mut().zip(&factories) {
+            best.keep_best(rust_rates(factory, steps, r as u64));
+        }
+        match gymnasium_rates(ids, steps) {
+            Ok(rates) => {
+                for (id, rate) in rates {
+                    gym.entry(id).or_default().keep_best(rate);
+                }
+            }
+            Err(e) => eprintln!("Gymnasium side failed: {e}"),
+        }
     }
-    let gym = gymnasium_steps_per_second(ids, steps, repeats).unwrap_or_else(|e| {
-        eprintln!("Gymnasium side failed: {e}");
-        HashMap::new()
-    });
 
     println!("\nlocomotion: steps/s, 1 thread, best of {repeats} x {steps} steps");
     println!(
-        "| {:<15} | {:>12} | {:>16} | {:>6} |",
-        "env", "Rust", "Gymnasium (Py)", "ratio"
+        "| env | Rust (wall) | Gymnasium (wall) | ratio | Rust (CPU) | Gymnasium (CPU) | ratio |"
     );
-    println!("|{:-<17}|{:->14}|{:->18}|{:->8}|", "", "", "", "");
-    for (&id, &r) in ids.iter().zip(&rust) {
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    for (&id, r) in ids.iter().zip(&rust) {
         let g = gym.get(&id.to_string()).copied();
-        let (gs, ratio) = match g {
-            Some(g) => (format!("{g:.0}"), format!("{:.2}x", r / g)),
-            None => ("n/a".into(), "n/a".into()),
-        };
+        let (gw, gc) = (g.map(|g| g.wall), g.and_then(|g| g.cpu));
         println!(
-            "| {:<15} | {:>12.0} | {:>16} | {:>6} |",
-            id.to_string(),
-            r,
-            gs,
-            ratio
+            "| {id} | {} | {} | {} | {} | {} | {} |",
+            cell(Some(r.wall)),
+            cell(gw),
+            ratio(Some(r.wall), gw),
+            cell(r.cpu),
+            cell(gc),
+            ratio(r.cpu, gc)
         );
     }
 }

@@ -2,7 +2,8 @@
 
 Steps each environment with pre-drawn float32 actions uniform in [-1, 1], resetting when an
 episode ends, exactly as the Rust side does, and prints one JSON object per environment:
-{"env": id, "steps_per_s": best of the repeats}.
+{"env": id, "steps_per_s": best wall-clock rate, "cpu_steps_per_s": best rate per second of
+this thread's CPU time} (CPU time is what stays comparable on a busy shared machine).
 
 Usage: gym_speed.py --steps N --repeats R ENV_ID [ENV_ID ...]
 """
@@ -20,14 +21,14 @@ def steps_per_second(env_id, steps, seed):
     dim = env.action_space.shape[0]
     actions = np.random.default_rng(seed).uniform(-1, 1, (steps, dim)).astype(np.float32)
     env.reset(seed=seed)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.thread_time()
     for action in actions:
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             env.reset()
-    elapsed = time.perf_counter() - start
+    elapsed, elapsed_cpu = time.perf_counter() - start, time.thread_time() - start_cpu
     env.close()
-    return steps / elapsed
+    return steps / elapsed, steps / elapsed_cpu
 
 
 def main():
@@ -37,8 +38,10 @@ def main():
     parser.add_argument("envs", nargs="+")
     args = parser.parse_args()
     for env_id in args.envs:
-        best = max(steps_per_second(env_id, args.steps, r) for r in range(args.repeats))
-        print(json.dumps({"env": env_id, "steps_per_s": best}), flush=True)
+        rates = [steps_per_second(env_id, args.steps, r) for r in range(args.repeats)]
+        wall = max(r[0] for r in rates)
+        cpu = max(r[1] for r in rates)
+        print(json.dumps({"env": env_id, "steps_per_s": wall, "cpu_steps_per_s": cpu}), flush=True)
 
 
 if __name__ == "__main__":

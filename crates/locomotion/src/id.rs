@@ -119,6 +119,17 @@ impl EnvId {
         EnvId { family, version }
     }
 
+    /// Observation length, known without loading the model (for sizing models and datasets).
+    pub fn observation_dim(self) -> usize {
+        let t = crate::spec::task_spec(self);
+        t.nq - 1 + t.nv
+    }
+
+    /// Action length, known without loading the model.
+    pub fn action_dim(self) -> usize {
+        crate::spec::task_spec(self).action_dim
+    }
+
     fn allowed() -> String {
         EnvId::ALL.map(|id| id.to_string()).join(", ")
     }
