@@ -161,7 +161,10 @@ fn specs_match_gymnasium_spaces() {
         let env = make_env(id.parse().unwrap(), assets()).unwrap();
         let spec = env.spec();
         assert_eq!((spec.observation_dim, spec.action_dim), (obs, act), "{id}");
-        assert_eq!((spec.id.observation_dim(), spec.id.action_dim()), (obs, act));
+        assert_eq!(
+            (spec.id.observation_dim(), spec.id.action_dim()),
+            (obs, act)
+        );
         assert!((spec.dt - dt).abs() < 1e-12, "{id}");
         assert_eq!(spec.max_episode_steps, 1000);
         assert!(spec.action_low.iter().all(|&l| l == -1.0));
