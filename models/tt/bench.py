@@ -41,14 +41,56 @@ def step_seconds(name: str, obs_dim: int, act_dim: int, steps: int, device: str)
     return statistics.median(times[1:])
 
 
+def onnx_ms(model_dir: str, batch: int, window: int, threads: int, reps: int) -> tuple[float, float]:
+    """Milliseconds per prefill of `window` tokens and per decode step (cache capacity = block)."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+    import onnxruntime as ort
+
+    meta = json.loads((Path(model_dir) / "model.json").read_text())
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.log_severity_level = 3
+    pre = ort.InferenceSession(str(Path(model_dir) / "prefill.onnx"), opts, providers=["CPUExecutionProvider"])
+    dec = ort.InferenceSession(str(Path(model_dir) / "decode.onnx"), opts, providers=["CPUExecutionProvider"])
+    tokens = np.random.default_rng(0).integers(0, meta["vocab_size"], (batch, window))
+    hd = meta["n_embd"] // meta["n_head"]
+    ck = np.zeros((meta["n_layer"], batch, meta["n_head"], meta["block_size"], hd), np.float32)
+    cv = ck.copy()
+
+    def timed(f, n):
+        f()
+        start = time.perf_counter()
+        for _ in range(n):
+            f()
+        return (time.perf_counter() - start) / n * 1e3
+
+    prefill = timed(lambda: pre.run(None, {"tokens": tokens}), reps)
+    feed = {"token": tokens[:, :1], "position": np.array([window]), "cache_keys": ck, "cache_values": cv}
+    decode = timed(lambda: dec.run(None, feed), 4 * reps)
+    return prefill, decode
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--obs-dim", type=int, default=17)
     p.add_argument("--act-dim", type=int, default=6)
     p.add_argument("--steps", type=int, default=3)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--presets", nargs="+", default=sorted(PRESETS))
+    p.add_argument("--presets", nargs="*", default=sorted(PRESETS), help="none: only the ONNX timings")
+    p.add_argument("--onnx", help="also time this exported model directory with ONNX Runtime")
+    p.add_argument("--batch", type=int, default=64, help="rows for the ONNX timings")
+    p.add_argument("--window", type=int, default=124, help="prefill length for the ONNX timings")
+    p.add_argument("--threads", type=int, default=2, help="ONNX Runtime intra-op threads")
     args = p.parse_args(argv)
+    if args.onnx:
+        pre, dec = onnx_ms(args.onnx, args.batch, args.window, args.threads, args.steps)
+        print(f"onnx {args.onnx}: B = {args.batch}, {args.threads} threads: prefill T = {args.window} "
+              f"{pre:.1f} ms, decode step {dec:.1f} ms")
+        if not args.presets:
+            return 0
     print(f"threads {torch.get_num_threads()}, device {args.device}, D = {args.obs_dim + args.act_dim + 2}")
     print(f"{'preset':<8} {'layers x embd':>13} {'batch':>6} {'block':>6} {'s/step':>8} {'steps/run':>10} {'run (h)':>8}")
     for name in args.presets:

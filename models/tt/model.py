@@ -92,23 +92,27 @@ class CausalSelfAttention(nn.Module):
         y = (att @ v).transpose(1, 2).contiguous().view(b, t, c)
         return self.resid_drop(self.proj(y)), k, v
 
-    def step(self, x, position, allowed, cache_k, cache_v):
-        """One new token per row against a fixed-capacity cache; writes slot `position`.
+    def step(self, x, past_allowed, self_allowed, cache_k, cache_v):
+        """One new token per row against a fixed-capacity cache, without writing it.
 
-        x: [B, 1, E]; allowed: [C] bool (slots this position may attend to);
-        cache_k/v: [B, H, C, hd]. Returns (y [B, 1, E], new cache_k, new cache_v).
+        x: [B, 1, E]; past_allowed: [C] bool (cache slots below `position` it may attend to);
+        self_allowed: [1] bool (false at value positions); cache_k/v: [B, H, C, hd].
+        The token's own key/value enter the softmax as one extra column, so the cache is only
+        read here and written once per step, for all layers, by the caller (memory traffic is
+        what a decode step costs). Returns (y [B, 1, E], k, v [B, H, 1, hd]).
         """
         b, _, c = x.shape
         k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
-        slot = torch.arange(cache_k.shape[2], device=x.device) == position  # [C]
-        slot = slot.view(1, 1, -1, 1)
-        cache_k = torch.where(slot, k, cache_k)
-        cache_v = torch.where(slot, v, cache_v)
-        att = (q @ cache_k.transpose(-2, -1)) * (1.0 / math.sqrt(k.size(-1)))  # [B, H, 1, C]
-        att = att.masked_fill(~allowed.view(1, 1, 1, -1), float("-inf"))
-        att = F.softmax(att, dim=-1)
-        y = (att @ cache_v).transpose(1, 2).contiguous().view(b, 1, c)
-        return self.proj(y), cache_k, cache_v
+        scale = 1.0 / math.sqrt(k.size(-1))
+        att_past = (q @ cache_k.transpose(-2, -1)) * scale  # [B, H, 1, C]
+        att_past = att_past.masked_fill(~past_allowed.view(1, 1, 1, -1), float("-inf"))
+        att_self = (q * k).sum(-1, keepdim=True) * scale  # [B, H, 1, 1]
+        att_self = att_self.masked_fill(~self_allowed.view(1, 1, 1, 1), float("-inf"))
+        att = F.softmax(torch.cat([att_past, att_self], dim=-1), dim=-1)
+        cap = cache_k.shape[2]
+        y = att[..., :cap] @ cache_v + att[..., cap:] * v
+        y = y.transpose(1, 2).contiguous().view(b, 1, c)
+        return self.proj(y), k, v
 
 
 class Block(nn.Module):
@@ -129,10 +133,10 @@ class Block(nn.Module):
         x = x + y
         return x + self.mlp(self.ln2(x)), k, v
 
-    def step(self, x, position, allowed, cache_k, cache_v):
-        y, cache_k, cache_v = self.attn.step(self.ln1(x), position, allowed, cache_k, cache_v)
+    def step(self, x, past_allowed, self_allowed, cache_k, cache_v):
+        y, k, v = self.attn.step(self.ln1(x), past_allowed, self_allowed, cache_k, cache_v)
         x = x + y
-        return x + self.mlp(self.ln2(x)), cache_k, cache_v
+        return x + self.mlp(self.ln2(x)), k, v
 
 
 class GPT(nn.Module):
@@ -229,13 +233,19 @@ class GPT(nn.Module):
         cap = cache_keys.shape[3]
         x = self.tok_emb(self.offset_tokens(token, position)) + self.pos_emb[:, position, :]
         slots = torch.arange(cap, device=token.device)
-        allowed = (slots <= position) & (slots % d != d - 1)
+        past_allowed = (slots < position) & (slots % d != d - 1)
+        self_allowed = position % d != d - 1
         new_k, new_v = [], []
         for i, block in enumerate(self.blocks):
-            x, k, v = block.step(x, position, allowed, cache_keys[i], cache_values[i])
+            x, k, v = block.step(x, past_allowed, self_allowed, cache_keys[i], cache_values[i])
             new_k.append(k)
             new_v.append(v)
+        # one write of slot `position` for every layer: [L, B, H, 1, hd] scattered along axis 3
+        new_k, new_v = torch.stack(new_k), torch.stack(new_v)
+        index = position.view(1, 1, 1, 1, 1).expand_as(new_k)
+        cache_keys = torch.scatter(cache_keys, 3, index, new_k)
+        cache_values = torch.scatter(cache_values, 3, index, new_v)
         x = self.ln_f(x)  # [B, 1, E]
         w = self.head.weight[position % d]  # [1, V+1, E]
         logits = torch.einsum("be,ve->bv", x[:, 0, :], w[0])
-        return logits, torch.stack(new_k), torch.stack(new_v)
+        return logits, cache_keys, cache_values
