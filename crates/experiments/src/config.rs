@@ -191,7 +191,7 @@ pub fn parse(
     Ok(Experiment {
         file: file.to_path_buf(),
         name: raw.name,
-        output: base.join(&raw.output),
+        output: normalize(&base.join(&raw.output)),
         threads,
         episode_length,
         seeds,
@@ -201,6 +201,25 @@ pub fn parse(
         variants,
         report,
     })
+}
+
+/// Removes `.` and `name/..` pairs without touching the file system, so paths in listings
+/// and manifests read as the researcher would write them.
+fn normalize(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
+            {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 fn in_range(loc: &Locator, path: &str, value: i64, lo: i64, hi: i64) -> Result<i64, ConfigError> {
@@ -281,7 +300,7 @@ fn envs(
                 ),
             ));
         }
-        let model = base.join(&e.model);
+        let model = normalize(&base.join(&e.model));
         let dataset = match &e.dataset {
             Some(d) => d.clone(),
             None => model

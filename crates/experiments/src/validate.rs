@@ -24,6 +24,19 @@ impl ParamError {
     }
 }
 
+impl ParamError {
+    /// From a serde message (`unknown field `widht`, expected one of ...`, `missing field `x``),
+    /// naming the field when the message does, so the error points at it in the file.
+    pub fn from_message(message: impl Into<String>) -> Self {
+        let message = message.into();
+        let field = message.find("field `").and_then(|i| {
+            let rest = &message[i + "field `".len()..];
+            rest.find('`').map(|j| rest[..j].to_string())
+        });
+        ParamError { field, message }
+    }
+}
+
 /// Knows the decoder kinds and validates their parameter tables (unknown fields, types,
 /// ranges, QP backend names); implemented over the decoders crate's registry.
 pub trait DecoderValidator: Sync {
@@ -56,4 +69,16 @@ pub struct Validators<'a> {
     pub decoders: &'a dyn DecoderValidator,
     /// Environments and models.
     pub models: &'a dyn EnvModelChecker,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn field_is_taken_from_serde_messages() {
+        let e = ParamError::from_message("unknown field `widht`, expected one of `width`, `delta`");
+        assert_eq!(e.field.as_deref(), Some("widht"));
+        assert_eq!(ParamError::from_message("bad table").field, None);
+    }
 }
