@@ -196,6 +196,17 @@ mod tests {
     }
 
     #[test]
+    fn ids_deserialize_from_config_strings() {
+        let id: EnvId = serde_json::from_str("\"Walker2d-v4\"").unwrap();
+        assert_eq!(id, EnvId::new(EnvFamily::Walker2d, EnvVersion::V4));
+        assert_eq!(serde_json::to_string(&id).unwrap(), "\"Walker2d-v4\"");
+        let err = serde_json::from_str::<EnvId>("\"walker-v5\"").unwrap_err();
+        assert!(err.to_string().contains("allowed values"), "{err}");
+        let fam: EnvFamily = serde_json::from_str("\"hopper\"").unwrap();
+        assert_eq!(fam, EnvFamily::Hopper);
+    }
+
+    #[test]
     fn family_accepts_d4rl_spelling() {
         assert_eq!(
             "halfcheetah".parse::<EnvFamily>().unwrap(),
