@@ -18,5 +18,5 @@ pub use discretizer::{Discretizer, DiscretizerError};
 pub use layout::Layout;
 pub use metadata::{GraphFile, Graphs, ModelMetadata, Temperatures, FORMAT_VERSION};
 pub use model::{Logits, ModelError, ModelTimings, SequenceModel, Token};
-pub use onnx::{OnnxModel, OnnxOptions, RefillStrategy};
+pub use onnx::{OnnxModel, OnnxOptions, RefillStrategy, UncachedModel};
 pub use softmax::{log_softmax, softmax, softmax_into};

@@ -73,6 +73,29 @@ pub trait SequenceModel {
     /// `parents.len()`), e.g. after pruning or to expand each beam several times.
     fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError>;
 
+    /// Appends `tokens` (one per beam) and then keeps the beams `parents` as [`reorder`] does,
+    /// returning the logits of the kept beams only, `[parents.len(), V + 1]`. Same result as
+    /// `step` then `reorder` (the default does exactly that); an implementation may skip the
+    /// work for beams that are dropped, which halves a crop re-fill when a beam search prunes
+    /// right after the step that crosses the crop boundary (TT prunes after the value token).
+    ///
+    /// [`reorder`]: SequenceModel::reorder
+    fn step_and_reorder(
+        &mut self,
+        tokens: &[Token],
+        parents: &[usize],
+    ) -> Result<Logits, ModelError> {
+        let rows = self.rows();
+        if let Some(&p) = parents.iter().find(|&&p| p >= rows) {
+            return Err(ModelError::InvalidCall(format!(
+                "parent {p} is out of range (batch has {rows} rows)"
+            )));
+        }
+        let logits = self.step(tokens)?;
+        self.reorder(parents)?;
+        Ok(logits.select(ndarray::Axis(0), parents))
+    }
+
     /// Number of beams in the batch.
     fn rows(&self) -> usize;
 
@@ -94,6 +117,10 @@ pub struct ModelTimings {
     pub runtime: Duration,
     /// Wall time of `begin`/`step`/`reorder` outside the runtime.
     pub host: Duration,
+    /// Part of `runtime` spent in full-window forward passes.
+    pub prefill_time: Duration,
+    /// Part of `runtime` spent in one-token cached steps.
+    pub decode_time: Duration,
     /// Full-window forward passes run (each crop re-fill or `begin` runs at least one).
     pub prefill_runs: u64,
     /// One-token cached steps run.

@@ -100,7 +100,16 @@ fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, u64) {
         for (h, &t) in hist.iter_mut().zip(&tokens) {
             h.push(t);
         }
-        logits = model.step(&tokens).expect("step");
+        if step % 4 == 3 {
+            // Step then prune in one call: only the kept rows are computed.
+            let keep: Vec<usize> = (0..hist.len()).rev().step_by(2).chain([0]).collect();
+            logits = model
+                .step_and_reorder(&tokens, &keep)
+                .expect("step_and_reorder");
+            hist = keep.iter().map(|&p| hist[p].clone()).collect();
+        } else {
+            logits = model.step(&tokens).expect("step");
+        }
         let want = uncached(&mut model, &hist, max_window);
         worst = worst.max(max_diff(
             logits.as_slice().unwrap(),

@@ -12,8 +12,10 @@ mod graph;
 mod kv;
 mod refill;
 mod run;
+mod uncached;
 
 pub use refill::RefillStrategy;
+pub use uncached::UncachedModel;
 
 use crate::crop::window_start;
 use crate::metadata::{load_err, ModelMetadata};
@@ -258,7 +260,9 @@ impl OnnxModel {
             .prefill
             .run(ort::inputs!["tokens" => tokens])
             .map_err(|e| kv::runtime("prefill", e))?;
-        self.timings.runtime += started.elapsed();
+        let spent = started.elapsed();
+        self.timings.runtime += spent;
+        self.timings.prefill_time += spent;
         self.timings.prefill_runs += 1;
         self.timings.prefill_tokens += (windows.len() * t) as u64;
         let (shape, data) = out["logits"]
@@ -366,6 +370,60 @@ impl SequenceModel for OnnxModel {
     }
 
     fn step(&mut self, tokens: &[Token]) -> Result<Logits, ModelError> {
+        self.advance(tokens, None)
+    }
+
+    fn step_and_reorder(
+        &mut self,
+        tokens: &[Token],
+        parents: &[usize],
+    ) -> Result<Logits, ModelError> {
+        self.advance(tokens, Some(parents))
+    }
+
+    fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
+        let beams = self
+            .beams
+            .as_mut()
+            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?;
+        check_parents(parents, beams.row_slot.len())?;
+        beams.row_slot = parents.iter().map(|&p| beams.row_slot[p]).collect();
+        Ok(())
+    }
+
+    fn rows(&self) -> usize {
+        self.beams.as_ref().map_or(0, |b| b.row_slot.len())
+    }
+
+    fn history(&self, row: usize) -> &[Token] {
+        match &self.beams {
+            Some(b) if row < b.row_slot.len() => &b.slot_hist[b.row_slot[row]],
+            _ => &[],
+        }
+    }
+
+    fn timings(&self) -> ModelTimings {
+        self.timings
+    }
+}
+
+fn check_parents(parents: &[usize], rows: usize) -> Result<(), ModelError> {
+    if parents.is_empty() {
+        return Err(ModelError::InvalidCall(
+            "reorder needs at least one parent".into(),
+        ));
+    }
+    if let Some(&p) = parents.iter().find(|&&p| p >= rows) {
+        return Err(ModelError::InvalidCall(format!(
+            "reorder parent {p} is out of range (batch has {rows} rows)"
+        )));
+    }
+    Ok(())
+}
+
+impl OnnxModel {
+    /// `step`, optionally followed by keeping rows `keep`: only the kept rows are computed.
+    fn advance(&mut self, tokens: &[Token], keep: Option<&[usize]>) -> Result<Logits, ModelError> {
         let called = Instant::now();
         let before = self.timings.runtime;
         let rows = self.rows();
@@ -383,6 +441,18 @@ impl SequenceModel for OnnxModel {
         if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
             return Err(ModelError::TokenOutOfRange { row, token, max });
         }
+        if let Some(keep) = keep {
+            check_parents(keep, rows)?;
+        }
+        let all: Vec<usize>;
+        let picks: &[usize] = match keep {
+            Some(k) => k,
+            None => {
+                all = (0..rows).collect();
+                &all
+            }
+        };
+        let rows = picks.len();
         self.timings.requested_rows += rows as u64;
 
         // Distinct (parent slot, token) pairs become the new slots.
@@ -391,19 +461,19 @@ impl SequenceModel for OnnxModel {
         let mut row_slot = Vec::with_capacity(rows);
         if self.options.deduplicate {
             let mut seen: HashMap<(usize, Token), usize> = HashMap::with_capacity(rows);
-            for (r, &t) in tokens.iter().enumerate() {
-                let key = (beams.row_slot[r], t);
+            for &r in picks {
+                let key = (beams.row_slot[r], tokens[r]);
                 let next = parents.len();
                 let slot = *seen.entry(key).or_insert(next);
                 if slot == next {
                     parents.push(key.0);
-                    new_tokens.push(t);
+                    new_tokens.push(key.1);
                 }
                 row_slot.push(slot);
             }
         } else {
-            parents.extend_from_slice(&beams.row_slot);
-            new_tokens.extend_from_slice(tokens);
+            parents.extend(picks.iter().map(|&r| beams.row_slot[r]));
+            new_tokens.extend(picks.iter().map(|&r| tokens[r]));
             row_slot.extend(0..rows);
         }
         let mut hist: Vec<Vec<Token>> = parents
@@ -502,40 +572,5 @@ impl SequenceModel for OnnxModel {
         beams.cache = Some(cache);
         self.finish(called, before);
         Ok(out)
-    }
-
-    fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
-        let beams = self
-            .beams
-            .as_mut()
-            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?;
-        let rows = beams.row_slot.len();
-        if parents.is_empty() {
-            return Err(ModelError::InvalidCall(
-                "reorder needs at least one parent".into(),
-            ));
-        }
-        if let Some(&p) = parents.iter().find(|&&p| p >= rows) {
-            return Err(ModelError::InvalidCall(format!(
-                "reorder parent {p} is out of range (batch has {rows} rows)"
-            )));
-        }
-        beams.row_slot = parents.iter().map(|&p| beams.row_slot[p]).collect();
-        Ok(())
-    }
-
-    fn rows(&self) -> usize {
-        self.beams.as_ref().map_or(0, |b| b.row_slot.len())
-    }
-
-    fn history(&self, row: usize) -> &[Token] {
-        match &self.beams {
-            Some(b) if row < b.row_slot.len() => &b.slot_hist[b.row_slot[row]],
-            _ => &[],
-        }
-    }
-
-    fn timings(&self) -> ModelTimings {
-        self.timings
     }
 }

@@ -17,11 +17,13 @@ pub enum RefillStrategy {
     /// the divergent suffixes are then run as batched cached steps.
     SharedPrefix,
     /// [`SharedPrefix`](Self::SharedPrefix) when the cost model says it is cheaper, else
-    /// [`Plain`](Self::Plain). `decode_cost` is the cost of one cached row-step relative to one
-    /// row-token of a forward pass (cached steps are less efficient per token: they run many
-    /// small matrix products).
+    /// [`Plain`](Self::Plain). The cost model compares one cached row-step with one row-token
+    /// of a forward pass; cached steps are less efficient per token (small matrix products,
+    /// and the graph copies the whole cache), by a factor that depends on the graph and the
+    /// machine, so it is measured: once both kinds of run have been timed, their measured
+    /// per-row costs replace `decode_cost`.
     Auto {
-        /// Relative cost of a cached row-step; measured ~2-3 at TT size on 2 cores.
+        /// Relative cost of a cached row-step used until it has been measured.
         decode_cost: f64,
     },
 }
@@ -52,6 +54,16 @@ fn common_prefix(windows: &[&[Token]]) -> usize {
     })
 }
 
+/// Measured cost of a cached row-step over a forward-pass row-token, once both were timed.
+fn measured_ratio(t: &ModelTimings) -> Option<f64> {
+    if t.decode_rows == 0 || t.prefill_tokens == 0 {
+        return None;
+    }
+    let decode = t.decode_time.as_secs_f64() / t.decode_rows as f64;
+    let prefill = t.prefill_time.as_secs_f64() / t.prefill_tokens as f64;
+    (prefill > 0.0).then(|| decode / prefill)
+}
+
 /// Computes logits after the last token of each window (`[W, V+1]`) and a `capacity`-position
 /// cache of `W` slots, slot `i` holding window `i`. Windows have equal lengths.
 pub(crate) fn refill(
@@ -68,10 +80,8 @@ pub(crate) fn refill(
         RefillStrategy::Plain => false,
         RefillStrategy::SharedPrefix => w > 1 && p > 0 && p < t,
         RefillStrategy::Auto { decode_cost } => {
-            w > 1
-                && p > 0
-                && p < t
-                && (p as f64 + decode_cost * ((t - p) * w) as f64) < (w * t) as f64
+            let ratio = measured_ratio(r.timings).unwrap_or(decode_cost);
+            w > 1 && p > 0 && p < t && (p as f64 + ratio * ((t - p) * w) as f64) < (w * t) as f64
         }
     };
     if !shared {

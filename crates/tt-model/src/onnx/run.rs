@@ -51,7 +51,9 @@ pub(crate) fn prefill(
     let mut out = session
         .run(ort::inputs!["tokens" => tokens])
         .map_err(|e| runtime("prefill", e))?;
-    timings.runtime += started.elapsed();
+    let spent = started.elapsed();
+    timings.runtime += spent;
+    timings.prefill_time += spent;
     timings.prefill_runs += 1;
     timings.prefill_tokens += (w * t) as u64;
     let logits_v = take(&mut out, "logits")?;
@@ -124,7 +126,9 @@ pub(crate) fn decode(
             "cache_values" => &cache.values,
         ])
         .map_err(|e| runtime("decode", e))?;
-    timings.runtime += started.elapsed();
+    let spent = started.elapsed();
+    timings.runtime += spent;
+    timings.decode_time += spent;
     timings.decode_runs += 1;
     timings.decode_rows += s as u64;
     let logits_v = take(&mut out, "logits")?;
