@@ -6,6 +6,37 @@
 //! Episode execution sits behind [`EpisodeRunner`]; decoder and model checks behind
 //! [`DecoderValidator`] and [`EnvModelChecker`]. The binary implements them over the env,
 //! model and decoder crates.
+//!
+//! # Calls a command line makes
+//! - `load(path, Validators { decoders, models })` -> [`Experiment`] (all config errors here)
+//! - `dry_run(&exp, shard)` -> the listing; `run(&exp, &runner, &RunOptions)` -> [`RunSummary`]
+//! - [`slurm::write_slurm_script`] with [`slurm::SlurmOptions::for_experiment`]
+//! - [`merge::merge`]`(inputs, output)`; [`report::write_report`]`(results, out, &options)`
+//!   with [`report::ReportOptions::from_manifest`]
+//!
+//! # The episode seam
+//! A real runner plays `spec` (env id, model directory, decoder kind and resolved params,
+//! seed, episode length) and reports each step to the observer with its time split by
+//! component; it must be deterministic in `spec.seed`, and may be called from several threads
+//! at once (share loaded models, build env and decoder per episode):
+//!
+//! ```text
+//! fn run_episode(&self, spec, observer) -> Result<EpisodeResult, RunError> {
+//!     env = make_env(&spec.env); obs = env.reset(spec.seed)
+//!     model = self.models[&spec.model]; decoder = registry(spec.decoder_kind, spec.params)
+//!     rng = ChaCha8Rng::seed_from_u64(spec.seed)
+//!     for t in 0..spec.episode_length {
+//!         plan = planner.act(obs, model, decoder, rng)            // time: model, solver
+//!         (obs, r, terminated, truncated) = env.step(plan.action) // time: env
+//!         observer.on_step(&StepReport { reward: r, components: &[("model", ..), ("solver", ..), ("env", ..)] })
+//!         if terminated { break }
+//!     }
+//!     Ok(EpisodeResult { raw_return, normalized_return: d4rl_normalized_score(..), length,
+//!         outcome, diagnostics: mean effective beam width, solver failures, series })
+//! }
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod config;
 pub mod episode;
