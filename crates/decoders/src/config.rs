@@ -124,7 +124,8 @@ pub(crate) fn cdf(
         .transpose()
 }
 
-pub(crate) fn value_err(
+/// A [`ConfigError::Value`] for `field` of `decoder`.
+pub fn value_err(
     decoder: &'static str,
     field: &'static str,
     reason: impl Into<String>,

@@ -26,6 +26,10 @@ pub mod registry;
 pub mod sampling;
 mod search;
 
+/// The guide `docs/writing-a-decoder.md`; its example is compiled and run as a doc-test.
+#[doc = include_str!("../../../docs/writing-a-decoder.md")]
+pub mod guide {}
+
 pub use beam::BeamSearch;
 pub use decoder::{Candidates, Decoder, FinalBeams, Plan, SearchConfig};
 pub use diagnostics::{PlanDiagnostics, PortfolioStep, SolverEvent, StepDiagnostics, Timings};
