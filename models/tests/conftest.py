@@ -97,3 +97,24 @@ def write_d4rl(path, episodes):
 def synthetic_dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("minari")
     return write_minari(root, synthetic_episodes())
+
+
+def tiny_config():
+    """A training configuration small enough for a few seconds of CPU."""
+    from dataclasses import replace
+
+    from tt.train import PRESETS
+
+    return replace(PRESETS["cpu"], vocab_size=10, n_layer=1, n_head=2, n_embd=16, seq_len=3, batch_size=8,
+                   epochs=3, steps_per_epoch=4, heldout_fraction=0.34, heldout_windows=16)
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory, synthetic_dataset):
+    """A finished tiny training run with its export: (trainer, directory, model.json)."""
+    from tt.train import Trainer
+
+    out = tmp_path_factory.mktemp("trained")
+    trainer = Trainer(synthetic_dataset, out, tiny_config())
+    trainer.run()
+    return trainer, out, trainer.finish("synthetic-tiny", "Synthetic-v0")

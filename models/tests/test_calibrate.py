@@ -2,14 +2,12 @@
 against a brute-force grid over T), lowers NLL and ECE; the CLI writes model.json."""
 
 import json
-from dataclasses import replace
+import shutil
 
 import numpy as np
 import pytest
 
-from test_train import TINY
 from tt.calibrate import CalibrationError, calibrate_head, ece, fit_temperature, main, nll
-from tt.train import Trainer
 
 
 def overconfident(n=4000, classes=11, scale=3.0, seed=0):
@@ -43,10 +41,8 @@ def test_bad_input():
         fit_temperature(np.zeros((3, 4)), np.zeros(2, int))
 
 
-def test_cli_writes_temperatures(synthetic_dataset, tmp_path):
-    t = Trainer(synthetic_dataset, tmp_path, replace(TINY, epochs=1))
-    t.run()
-    t.finish("tiny", None)
+def test_cli_writes_temperatures(trained, synthetic_dataset, tmp_path):
+    shutil.copytree(trained[1], tmp_path, dirs_exist_ok=True)
     assert main(["--model", str(tmp_path), "--dataset", str(synthetic_dataset)]) == 0
     meta = json.loads((tmp_path / "model.json").read_text())
     report = json.loads((tmp_path / "calibration.json").read_text())

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from tt.train import PRESETS, TrainConfig, Trainer, schedule
+from conftest import tiny_config
+from tt.train import TrainConfig, Trainer, schedule
 
-TINY = replace(PRESETS["cpu"], vocab_size=10, n_layer=1, n_head=2, n_embd=16, seq_len=3, batch_size=8,
-               epochs=3, steps_per_epoch=4, heldout_fraction=0.34, heldout_windows=16)
+TINY = tiny_config()
 
 
 def params(trainer):
@@ -62,11 +62,9 @@ def test_weight_decay_groups_follow_tt(synthetic_dataset, tmp_path):
     assert len(decay) + len(t.opt.param_groups[1]["params"]) == len(names)
 
 
-def test_finished_run_exports(synthetic_dataset, tmp_path):
-    t = Trainer(synthetic_dataset, tmp_path, TINY)
-    t.run()
-    meta = t.finish("synthetic-tiny", "Synthetic-v0")
-    on_disk = json.loads((tmp_path / "model.json").read_text())
+def test_finished_run_exports(trained):
+    t, out, meta = trained
+    on_disk = json.loads((out / "model.json").read_text())
     assert on_disk["graphs"] == meta["graphs"]
     assert on_disk["training"]["heldout_loss"] == t.history[-1]["heldout_loss"]
     assert on_disk["dataset"]["transitions"] == t.n_transitions and len(on_disk["dataset"]["sha256"]) == 64
