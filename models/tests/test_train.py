@@ -82,3 +82,10 @@ def test_zero_width_value_bins_refused_unless_allowed(tmp_path):
         Trainer(ds, tmp_path / "a", TINY)
     t = Trainer(ds, tmp_path / "b", replace(TINY, check_value_bins=False))
     assert np.any(np.diff(t.disc.edges[:, -1]) == 0)
+
+
+def test_env_id_from_minari_metadata(synthetic_dataset):
+    from tt.train import env_id_of
+
+    assert env_id_of(synthetic_dataset) == "Synthetic-v0"
+    assert env_id_of(synthetic_dataset / "data" / "main_data.hdf5") == "Synthetic-v0"
