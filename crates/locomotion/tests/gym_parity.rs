@@ -217,7 +217,9 @@ fn episodes_match_gymnasium_bit_for_bit() {
         }
     }
 
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("gym_parity");
+    // One directory per process: several test runs may share the target directory.
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("gym_parity-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (req_path, resp_path) = (dir.join("request.json"), dir.join("response.json"));
     let eps: Vec<Episode> = episodes.into_iter().map(|(_, e)| e).collect();
@@ -235,6 +237,7 @@ fn episodes_match_gymnasium_bit_for_bit() {
         String::from_utf8_lossy(&out.stderr)
     );
     let response: Value = serde_json::from_slice(&std::fs::read(&resp_path).unwrap()).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
     assert_eq!(response["gymnasium"], "1.4.0");
     let gym_eps = response["episodes"].as_array().unwrap();
     assert_eq!(gym_eps.len(), eps.len());
