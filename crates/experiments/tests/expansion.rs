@@ -48,6 +48,9 @@ fn run_ids_ignore_formatting_but_not_content() {
         .replace("[decoder.params]\nwidth = 4\ndelta = 1.0\nalpha = 0.5\nbackend = \"clarabel\"",
                  "# PBS with Clarabel\nparams = { backend = \"clarabel\", alpha = 0.5, delta = 1.0, width = 4 }")
         .replace("threads = 2", "threads = 1");
+    assert!(
+        reformatted.contains("# PBS with Clarabel") && !reformatted.contains("[decoder.params]")
+    );
     let same: BTreeSet<String> = runs_of(&reformatted)
         .into_iter()
         .map(|r| r.run_id)
@@ -89,4 +92,39 @@ fn dry_run_lists_every_run() {
         .filter(|r| shard.contains(&r.run_id))
         .count();
     assert_eq!(listed, expected);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+
+    /// For any grid shape, the expansion has the product of the value counts as variants, each
+    /// label and run id distinct, and every variant carries exactly its grid point.
+    #[test]
+    fn any_grid_expands_to_its_product(sizes in proptest::collection::vec(1usize..4, 1..4), shards in 1u64..6) {
+        let keys = ["delta", "alpha", "width"];
+        let mut sweep = String::from("[sweep]\n");
+        for (k, n) in keys.iter().zip(&sizes) {
+            let values: Vec<String> = (0..*n)
+                .map(|i| if *k == "width" { format!("{}", i + 1) } else { format!("{}", 0.1 * (i + 1) as f64) })
+                .collect();
+            sweep.push_str(&format!("pbs.{k} = [{}]\n", values.join(", ")));
+        }
+        let text = BASE[..BASE.find("[sweep]").unwrap()].to_string() + &sweep;
+        let runs = runs_of(&text);
+        let product: usize = sizes.iter().product();
+        proptest::prop_assert_eq!(runs.len(), 2 * (1 + product) * 3);
+        let labels: BTreeSet<&str> = runs.iter().map(|r| r.variant.as_str()).collect();
+        proptest::prop_assert_eq!(labels.len(), 1 + product);
+        for r in runs.iter().filter(|r| r.decoder == "pbs") {
+            proptest::prop_assert_eq!(r.swept.len(), sizes.len());
+            for (k, v) in &r.swept {
+                proptest::prop_assert_eq!(r.params.get(k), Some(v));
+            }
+        }
+        // Each run falls in exactly one of `shards` shards.
+        for r in &runs {
+            let owners = (0..shards).filter(|&i| experiments::Shard { index: i, count: shards }.contains(&r.run_id)).count();
+            proptest::prop_assert_eq!(owners, 1);
+        }
+    }
 }
