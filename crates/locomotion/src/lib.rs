@@ -14,6 +14,8 @@
 //! # Ok::<(), locomotion::EnvError>(())
 //! ```
 
+#![warn(missing_docs)]
+
 mod d4rl;
 mod env;
 mod error;
