@@ -171,30 +171,46 @@ impl PortfolioProblem {
     }
 
     /// The objective `delta w'Sigma w + alpha w'w - mu'w` at `w` (any `w` of length `N`).
+    ///
+    /// Costs `O(k^2)` for `k` nonzero weights: portfolios are sparse, and this runs after
+    /// every solve.
     pub fn objective(&self, w: &[f64]) -> f64 {
         let n = self.len();
-        let v: Vec<f64> = w.iter().zip(&self.u).map(|(w, u)| w * u).collect();
+        let (nz, v) = self.scaled_support(w);
         let mut quad = 0.0;
-        for (i, vi) in v.iter().enumerate() {
-            let row = &self.s[i * n..(i + 1) * n];
-            quad += vi * row.iter().zip(&v).map(|(s, vj)| s * vj).sum::<f64>();
+        for (&a, &va) in nz.iter().zip(&v) {
+            let row = &self.s[a * n..(a + 1) * n];
+            quad += va * nz.iter().zip(&v).map(|(&b, vb)| row[b] * vb).sum::<f64>();
         }
         let l2: f64 = w.iter().map(|x| x * x).sum();
         let lin: f64 = w.iter().zip(&self.mu).map(|(w, m)| w * m).sum();
         self.delta * quad + self.alpha * l2 - lin
     }
 
-    /// The gradient `Q w - mu` of the objective at `w`.
+    /// The gradient `Q w - mu` of the objective at `w`, in `O(N k)` for `k` nonzero weights.
     pub fn gradient(&self, w: &[f64]) -> Vec<f64> {
         let n = self.len();
-        let v: Vec<f64> = w.iter().zip(&self.u).map(|(w, u)| w * u).collect();
+        let (nz, v) = self.scaled_support(w);
+        // S is symmetric, so S w~ is a sum of the rows of the support: contiguous streams.
+        let mut acc = vec![0.0; n];
+        for (&a, &va) in nz.iter().zip(&v) {
+            for (acc, s) in acc.iter_mut().zip(&self.s[a * n..(a + 1) * n]) {
+                *acc += va * s;
+            }
+        }
         (0..n)
-            .map(|i| {
-                let row = &self.s[i * n..(i + 1) * n];
-                let sv: f64 = row.iter().zip(&v).map(|(s, vj)| s * vj).sum();
-                2.0 * self.delta * self.u[i] * sv + 2.0 * self.alpha * w[i] - self.mu[i]
-            })
+            .map(|i| 2.0 * self.delta * self.u[i] * acc[i] + 2.0 * self.alpha * w[i] - self.mu[i])
             .collect()
+    }
+
+    /// Indices of the nonzero weights and `u_i w_i` there.
+    fn scaled_support(&self, w: &[f64]) -> (Vec<usize>, Vec<f64>) {
+        w.iter()
+            .zip(&self.u)
+            .enumerate()
+            .filter(|(_, (w, _))| **w != 0.0)
+            .map(|(i, (w, u))| (i, w * u))
+            .unzip()
     }
 
     /// The KKT certificate of `w`, computed the same way for every backend so that their

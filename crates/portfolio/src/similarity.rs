@@ -68,8 +68,12 @@ pub struct SimilarityTracker {
     counts: Vec<u32>,
     /// Next state, swapped in after an update (avoids reallocating every step).
     next: Vec<u32>,
-    /// New tokens, position-major (`d x rows`), so the inner loop runs over candidates.
+    /// New tokens, position-major (`d x rows`).
     tokens: Vec<u32>,
+    /// The same as bytes, when every token fits in one.
+    tokens8: Vec<u8>,
+    /// New matches of one row, in bytes (`d < 256`).
+    matches8: Vec<u8>,
 }
 
 impl SimilarityTracker {
@@ -81,6 +85,8 @@ impl SimilarityTracker {
             counts: vec![0; rows * rows],
             next: Vec::new(),
             tokens: Vec::new(),
+            tokens8: Vec::new(),
+            matches8: Vec::new(),
         }
     }
 
@@ -115,21 +121,49 @@ impl SimilarityTracker {
                 }
             })?;
         let m = parents.len();
-        self.tokens.clear();
-        self.tokens.resize(d * m, 0);
-        for (i, block) in new_tokens.iter().enumerate() {
-            for (k, &tok) in block.iter().enumerate() {
-                self.tokens[k * m + i] = tok;
-            }
-        }
         self.gather(parents);
-        for i in 0..m {
-            let row = &mut self.next[i * m..(i + 1) * m];
-            for k in 0..d {
-                let pos = &self.tokens[k * m..(k + 1) * m];
-                let ti = pos[i];
-                for (c, &tj) in row.iter_mut().zip(pos) {
-                    *c += u32::from(tj == ti);
+        // Position-major tokens, so the innermost loop compares one child's token with all
+        // others' at that position: a contiguous, vectorisable stream. Byte tokens (TT's
+        // vocabularies are 100 bins) with d < 256 count in bytes, 16 lanes per instruction.
+        let bytes = d < 256 && new_tokens.iter().all(|b| b.iter().all(|&t| t < 256));
+        if bytes {
+            self.tokens8.clear();
+            self.tokens8.resize(d * m, 0);
+            for (i, block) in new_tokens.iter().enumerate() {
+                for (k, &tok) in block.iter().enumerate() {
+                    self.tokens8[k * m + i] = tok as u8;
+                }
+            }
+            self.matches8.clear();
+            self.matches8.resize(m, 0);
+            for i in 0..m {
+                self.matches8.iter_mut().for_each(|a| *a = 0);
+                for pos in self.tokens8.chunks_exact(m) {
+                    let ti = pos[i];
+                    for (a, &tj) in self.matches8.iter_mut().zip(pos) {
+                        *a += u8::from(tj == ti);
+                    }
+                }
+                let row = &mut self.next[i * m..(i + 1) * m];
+                for (c, &a) in row.iter_mut().zip(&self.matches8) {
+                    *c += u32::from(a);
+                }
+            }
+        } else {
+            self.tokens.clear();
+            self.tokens.resize(d * m, 0);
+            for (i, block) in new_tokens.iter().enumerate() {
+                for (k, &tok) in block.iter().enumerate() {
+                    self.tokens[k * m + i] = tok;
+                }
+            }
+            for i in 0..m {
+                let row = &mut self.next[i * m..(i + 1) * m];
+                for pos in self.tokens.chunks_exact(m) {
+                    let ti = pos[i];
+                    for (c, &tj) in row.iter_mut().zip(pos) {
+                        *c += u32::from(tj == ti);
+                    }
                 }
             }
         }

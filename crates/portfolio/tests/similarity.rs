@@ -40,10 +40,14 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
     /// Extending step by step (with re-selections in between, as pruning does) gives exactly
-    /// the from-scratch matrix of the full sequences.
+    /// the from-scratch matrix of the full sequences, for byte-sized and wider tokens.
     #[test]
-    fn incremental_equals_from_scratch(t in common::tree(48), seed in any::<u64>(), reselect in any::<u64>()) {
-        let steps = t.steps(seed);
+    fn incremental_equals_from_scratch(t in common::tree(48), seed in any::<u64>(), reselect in any::<u64>(), wide in any::<bool>()) {
+        let mut steps = t.steps(seed);
+        if wide {
+            // Tokens beyond a byte take the tracker's general (u32) path.
+            steps.iter_mut().flat_map(|s| s.tokens.iter_mut().flatten()).for_each(|t| *t = *t * 1009 + 7);
+        }
         let mut tracker = SimilarityTracker::new(1);
         let mut seqs: Vec<Vec<u32>> = vec![Vec::new()];
         for step in &steps {
