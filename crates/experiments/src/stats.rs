@@ -64,7 +64,19 @@ pub fn bootstrap_diff(
     confidence: f64,
     seed: u64,
 ) -> Option<(f64, f64)> {
-    if a.is_empty() || b.is_empty() || samples == 0 {
+    bootstrap_avg_diff(&[(a, b)], samples, confidence, seed)
+}
+
+/// Stratified version for Table 1's average row: the interval of the mean over strata
+/// (datasets) of `mean(a_k) - mean(b_k)`, resampling within each stratum.
+pub fn bootstrap_avg_diff(
+    strata: &[(&[f64], &[f64])],
+    samples: usize,
+    confidence: f64,
+    seed: u64,
+) -> Option<(f64, f64)> {
+    if strata.is_empty() || strata.iter().any(|(a, b)| a.is_empty() || b.is_empty()) || samples == 0
+    {
         return None;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -72,8 +84,15 @@ pub fn bootstrap_diff(
         let n = x.len();
         (0..n).map(|_| x[rng.random_range(0..n)]).sum::<f64>() / n as f64
     };
+    let k = strata.len() as f64;
     let mut diffs: Vec<f64> = (0..samples)
-        .map(|_| resample(a, &mut rng) - resample(b, &mut rng))
+        .map(|_| {
+            strata
+                .iter()
+                .map(|(a, b)| resample(a, &mut rng) - resample(b, &mut rng))
+                .sum::<f64>()
+                / k
+        })
         .collect();
     diffs.sort_by(f64::total_cmp);
     let tail = (1.0 - confidence) / 2.0;
@@ -154,5 +173,8 @@ mod tests {
             bootstrap_diff(&[3.0; 5], &[1.0; 4], 100, 0.9, 1),
             Some((2.0, 2.0))
         );
+        // Stratified: constant strata give the exact average difference (2 and 4 -> 3).
+        let strata: [(&[f64], &[f64]); 2] = [(&[3.0; 3], &[1.0; 2]), (&[5.0; 2], &[1.0; 4])];
+        assert_eq!(bootstrap_avg_diff(&strata, 100, 0.9, 1), Some((3.0, 3.0)));
     }
 }

@@ -194,3 +194,39 @@ fn plots_of_a_swept_run_are_valid_svg() {
         "{md}"
     );
 }
+
+#[test]
+fn across_dataset_comparison_matches_table1_rows() {
+    let dir = scratch("rep-avg");
+    hand_results(&dir);
+    let set = experiments::report::load_results(&dir).unwrap();
+    let opts = ReportOptions::default();
+    let avg = experiments::report::average_comparisons(&set, "beam", &opts);
+    assert_eq!(avg.len(), 1);
+    let a = &avg[0];
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let sd = |x: &[f64]| {
+        let m = mean(x);
+        (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() as f64 - 1.0)).sqrt()
+    };
+    // Hand values: pbs means 3, 5, mean(A); beam means 2, 12, mean(B).
+    assert_eq!(a.datasets, 3);
+    assert!((a.average.0 - (3.0 + 5.0 + mean(&SCIPY_A)) / 3.0).abs() < 1e-9);
+    assert!((a.average.1 - (2.0 + 12.0 + mean(&SCIPY_B)) / 3.0).abs() < 1e-9);
+    assert!((a.average_std.0 - (2f64.sqrt() + 0.0 + sd(&SCIPY_A)) / 3.0).abs() < 1e-9);
+    assert!((a.average_std.1 - (1.0 + 8f64.sqrt() + sd(&SCIPY_B)) / 3.0).abs() < 1e-9);
+    let (lo, hi) = a.ci.unwrap();
+    let diff = a.average.0 - a.average.1;
+    assert!(lo < diff && diff < hi, "[{lo}, {hi}] around {diff}");
+    let out = dir.join("report");
+    write_report(&dir, &out, &opts).unwrap();
+    let md = std::fs::read_to_string(out.join("significance.md")).unwrap();
+    assert!(md.contains("## Across datasets"), "{md}");
+    assert!(
+        md.contains(&format!(
+            "| pbs | 3 | {:.1} | {:.1} | {diff:+.2} |",
+            a.average.0, a.average.1
+        )),
+        "{md}"
+    );
+}

@@ -15,7 +15,7 @@ use crate::record::EpisodeRecord;
 use crate::store::read_all;
 
 pub use plots::write_plots;
-pub use significance::{significance, Comparison};
+pub use significance::{average_comparisons, significance, AverageComparison, Comparison};
 pub use table::{table1, Table1};
 
 /// How a report compares decoders; usually read from the results' `manifest.json`.
@@ -205,9 +205,11 @@ pub fn write_report(
     put("table1.csv", t.csv())?;
     let baseline = set.baseline(options.baseline.as_deref())?.label.clone();
     let cmp = significance(&set, &baseline, options);
+    let avg = average_comparisons(&set, &baseline, options);
     put(
         "significance.md",
-        significance::markdown(&cmp, &baseline, options),
+        significance::markdown(&cmp, &baseline, options)
+            + &significance::average_markdown(&avg, &baseline, options),
     )?;
     put("significance.csv", significance::csv(&cmp))?;
     files.extend(write_plots(&set, &out.join("plots"))?);

@@ -3,7 +3,7 @@
 
 use super::table::csv_field;
 use super::{ReportOptions, ResultSet};
-use crate::stats::{bootstrap_diff, mean, welch, Welch};
+use crate::stats::{bootstrap_avg_diff, bootstrap_diff, mean, std, welch, Welch};
 
 /// One decoder-vs-baseline comparison on one dataset.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +54,102 @@ pub fn significance(set: &ResultSet, baseline: &str, o: &ReportOptions) -> Vec<C
         }
     }
     out
+}
+
+/// A decoder against the baseline over all datasets both cover: Table 1's average and
+/// average-std rows side by side (the paper's headline claim: a higher average and a smaller
+/// across-seed spread).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AverageComparison {
+    /// Decoder variant compared.
+    pub decoder: String,
+    /// Datasets averaged over.
+    pub datasets: usize,
+    /// Average over datasets of the mean returns, decoder then baseline.
+    pub average: (f64, f64),
+    /// Stratified bootstrap interval of `average.0 - average.1`.
+    pub ci: Option<(f64, f64)>,
+    /// Average over datasets of the across-seed stds, decoder then baseline.
+    pub average_std: (f64, f64),
+}
+
+/// Averages over the datasets where both the decoder and the baseline have records.
+pub fn average_comparisons(
+    set: &ResultSet,
+    baseline: &str,
+    o: &ReportOptions,
+) -> Vec<AverageComparison> {
+    let mut out = Vec::new();
+    for (j, c) in set.columns.iter().enumerate() {
+        if c.label == baseline {
+            continue;
+        }
+        let pairs: Vec<(Vec<f64>, Vec<f64>)> = set
+            .datasets
+            .iter()
+            .map(|d| (set.returns(d, &c.label), set.returns(d, baseline)))
+            .filter(|(a, b)| !a.is_empty() && !b.is_empty())
+            .collect();
+        if pairs.is_empty() {
+            continue;
+        }
+        let strata: Vec<(&[f64], &[f64])> = pairs
+            .iter()
+            .map(|(a, b)| (a.as_slice(), b.as_slice()))
+            .collect();
+        let avg = |f: fn(&[f64]) -> f64, side: usize| {
+            mean(
+                &pairs
+                    .iter()
+                    .map(|p| f(if side == 0 { &p.0 } else { &p.1 }))
+                    .collect::<Vec<f64>>(),
+            )
+        };
+        out.push(AverageComparison {
+            decoder: c.label.clone(),
+            datasets: pairs.len(),
+            average: (avg(mean, 0), avg(mean, 1)),
+            ci: bootstrap_avg_diff(
+                &strata,
+                o.bootstrap_samples,
+                o.confidence,
+                o.seed.wrapping_add(u64::MAX / 2 + j as u64),
+            ),
+            average_std: (avg(std, 0), avg(std, 1)),
+        });
+    }
+    out
+}
+
+/// Markdown of the across-dataset comparison.
+pub fn average_markdown(cmp: &[AverageComparison], baseline: &str, o: &ReportOptions) -> String {
+    let pct = o.confidence * 100.0;
+    let mut s = format!(
+        "\n## Across datasets\n\nAverage of the per-dataset means against `{baseline}` ({pct:.0}% interval from a \
+         bootstrap stratified by dataset), and the average across-seed std.\n\n\
+         | decoder | datasets | average | baseline | diff | {pct:.0}% CI | average std | baseline std | std change |\n\
+         |---|---|---|---|---|---|---|---|---|\n"
+    );
+    for c in cmp {
+        let ci =
+            c.ci.map_or("–".into(), |(l, h)| format!("[{l:.2}, {h:.2}]"));
+        let change = if c.average_std.1 > 0.0 {
+            format!("{:+.0}%", 100.0 * (c.average_std.0 / c.average_std.1 - 1.0))
+        } else {
+            "–".into()
+        };
+        s.push_str(&format!(
+            "| {} | {} | {:.1} | {:.1} | {:+.2} | {ci} | {:.1} | {:.1} | {change} |\n",
+            c.decoder,
+            c.datasets,
+            c.average.0,
+            c.average.1,
+            c.average.0 - c.average.1,
+            c.average_std.0,
+            c.average_std.1
+        ));
+    }
+    s
 }
 
 /// Markdown table of the comparisons.
