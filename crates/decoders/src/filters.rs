@@ -20,6 +20,12 @@ pub trait LogitFilter: Debug + Send + Sync {
     /// Transforms `logits` in place; `scratch` is a reusable buffer so the hot loop does not
     /// allocate.
     fn apply(&self, logits: &mut [f64], scratch: &mut Vec<f64>);
+
+    /// Whether the filter keeps only the maximal logits (greedy), which lets the sampler skip
+    /// the softmax when it is the only filter.
+    fn is_greedy(&self) -> bool {
+        false
+    }
 }
 
 /// Divides logits by `T` (> 0): `T < 1` sharpens, `T > 1` flattens.
@@ -54,6 +60,10 @@ impl TopK {
 }
 
 impl LogitFilter for TopK {
+    fn is_greedy(&self) -> bool {
+        self.0 == 1
+    }
+
     fn apply(&self, logits: &mut [f64], scratch: &mut Vec<f64>) {
         if self.0 >= logits.len() {
             return;
@@ -232,6 +242,11 @@ impl TokenSampler {
         chain: &FilterChain,
         rng: &mut PlanRng,
     ) -> Option<usize> {
+        if let [only] = chain.filters.as_slice() {
+            if only.is_greedy() {
+                return greedy(logits, rng);
+            }
+        }
         self.row.clear();
         self.row.extend(logits.iter().map(|x| f64::from(*x)));
         for f in &chain.filters {
@@ -264,6 +279,27 @@ impl TokenSampler {
         }
         Some(last)
     }
+}
+
+/// Greedy decoding straight from the raw logits: the maximum, uniformly among exact ties (what
+/// sampling after `TopK(1)` does), without a softmax.
+fn greedy(logits: &[f32], rng: &mut PlanRng) -> Option<usize> {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if max == f32::NEG_INFINITY || max.is_nan() {
+        return None;
+    }
+    let ties = logits.iter().filter(|x| **x == max).count();
+    let pick = if ties == 1 {
+        0
+    } else {
+        rng.random_range(0..ties)
+    };
+    logits
+        .iter()
+        .enumerate()
+        .filter(|(_, x)| **x == max)
+        .nth(pick)
+        .map(|(i, _)| i)
 }
 
 #[cfg(test)]
@@ -327,6 +363,16 @@ mod tests {
             assert!((*c as f64 - n as f64 * p).abs() < 5.0 * sd, "{counts:?}");
         }
         assert_eq!(s.sample(&l, &FilterChain::greedy(), &mut rng), Some(3));
+        // Greedy with a tie picks both tied tokens, never the others.
+        let tied = [1.0f32, 5.0, 0.0, 5.0];
+        let mut hit = [0usize; 4];
+        for _ in 0..200 {
+            hit[s.sample(&tied, &FilterChain::greedy(), &mut rng).unwrap()] += 1;
+        }
+        assert!(
+            hit[0] == 0 && hit[2] == 0 && hit[1] > 50 && hit[3] > 50,
+            "{hit:?}"
+        );
         let dead = [f32::NEG_INFINITY; 3];
         assert_eq!(s.sample(&dead, &FilterChain::new(), &mut rng), None);
     }
