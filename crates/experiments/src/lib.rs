@@ -38,6 +38,7 @@
 
 #![warn(missing_docs)]
 
+mod checks;
 pub mod config;
 pub mod episode;
 pub mod error;
