@@ -5,7 +5,9 @@ mod common;
 
 use common::{reference_logits, small_model, Rng};
 use ndarray::Array2;
-use tt_model::{window_start, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token};
+use tt_model::{
+    window_start, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token, UncachedModel,
+};
 
 const V: u32 = 10;
 const D: usize = 7;
@@ -153,4 +155,38 @@ fn cached_decoding_equals_uncached_tt_cropping() {
             );
         }
     }
+}
+
+#[test]
+fn uncached_model_matches_cached_through_the_trait() {
+    // UncachedModel (TT's way, and the trait's default step_and_reorder) against the cached
+    // model on the same calls, across crops and duplicate-making reorders.
+    let mut cached = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
+    let mut inner = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
+    let mut plain = UncachedModel::new(&mut inner);
+    let mut rng = Rng(5);
+    let prefix = random_window(&mut rng, D + 2);
+    let a = cached.begin(&prefix, 3, 2 * D - 1).unwrap();
+    let b = plain.begin(&prefix, 3, 2 * D - 1).unwrap();
+    let mut worst = max_diff(a.as_slice().unwrap(), b.as_slice().unwrap());
+    for step in 0..20 {
+        let tokens: Vec<Token> = (0..cached.rows()).map(|_| rng.below(4) as Token).collect();
+        let (a, b) = if step % 5 == 4 {
+            let keep = [2, 0, 0, 1];
+            let keep = &keep[..cached.rows().min(3) + 1];
+            let keep: Vec<usize> = keep.iter().map(|&k| k % cached.rows()).collect();
+            (
+                cached.step_and_reorder(&tokens, &keep).unwrap(),
+                plain.step_and_reorder(&tokens, &keep).unwrap(),
+            )
+        } else {
+            (cached.step(&tokens).unwrap(), plain.step(&tokens).unwrap())
+        };
+        worst = worst.max(max_diff(a.as_slice().unwrap(), b.as_slice().unwrap()));
+        assert_eq!(cached.rows(), plain.rows());
+        for r in 0..cached.rows() {
+            assert_eq!(cached.history(r), plain.history(r));
+        }
+    }
+    assert!(worst <= 1e-5, "max |diff| {worst}");
 }
