@@ -145,6 +145,7 @@ pub(crate) fn run<D: Decoder + ?Sized>(
 
     let mut sampler = TokenSampler::new();
     let mut tokens: Vec<Token> = Vec::new();
+    let mut values: Vec<Token> = Vec::new();
     let mut parents: Vec<usize> = Vec::new();
     let mut new_tokens: Vec<Token> = Vec::new();
     let mut returns: Vec<f64> = Vec::new();
@@ -201,8 +202,9 @@ pub(crate) fn run<D: Decoder + ?Sized>(
             means[[c, t + 1]] = mo.mean;
             variances[[c, t + 1]] = mo.variance;
         }
-        sample_rows(&mut sampler, &logits, &greedy, rng, &mut tokens, t, "value")?;
-        logits = model.call(t, "value", |mm| mm.step(&tokens))?;
+        // The value tokens are appended after pruning (`step_and_reorder`), so the model only
+        // computes the kept beams; the candidates' histories end at their reward token here.
+        sample_rows(&mut sampler, &logits, &greedy, rng, &mut values, t, "value")?;
 
         returns.clear();
         returns.extend(
@@ -212,9 +214,10 @@ pub(crate) fn run<D: Decoder + ?Sized>(
         );
         let new_len = if t > 0 { k } else { 0 } + m + 2;
         new_tokens.clear();
-        for c in 0..n {
+        for (c, value) in values.iter().enumerate() {
             let hist = model.model.history(c);
-            new_tokens.extend_from_slice(&hist[hist.len() - new_len..]);
+            new_tokens.extend_from_slice(&hist[hist.len() + 1 - new_len..]);
+            new_tokens.push(*value);
         }
 
         let candidates = Candidates {
@@ -263,9 +266,9 @@ pub(crate) fn run<D: Decoder + ?Sized>(
         }
         let prefix_len = prefix.len();
         let distinct: HashSet<usize> = kept.iter().copied().collect();
-        let sequences: HashSet<&[Token]> = distinct
+        let sequences: HashSet<(&[Token], Token)> = distinct
             .iter()
-            .map(|c| &model.model.history(*c)[prefix_len..])
+            .map(|c| (&model.model.history(*c)[prefix_len..], values[*c]))
             .collect();
         diag.distinct_candidates = distinct.len();
         diag.effective_beam_width = sequences.len();
@@ -282,8 +285,10 @@ pub(crate) fn run<D: Decoder + ?Sized>(
                 reason: format!("select chose beam {chosen} of {}", kept.len()),
             })?;
             let hist = model.model.history(c);
+            let mut tokens = hist[hist.len() + 1 - h * d..].to_vec();
+            tokens.push(values[c]);
             let plan = Plan {
-                tokens: hist[hist.len() - h * d..].to_vec(),
+                tokens,
                 value: returns[c],
             };
             diag.kept = kept;
@@ -301,8 +306,7 @@ pub(crate) fn run<D: Decoder + ?Sized>(
             return Ok((plan, diagnostics));
         }
 
-        model.call(t, "reorder", |mm| mm.reorder(&kept))?;
-        logits = logits.select(Axis(0), &kept);
+        logits = model.call(t, "value", |mm| mm.step_and_reorder(&values, &kept))?;
         means = means.select(Axis(0), &kept);
         variances = variances.select(Axis(0), &kept);
         beams = kept.len();

@@ -46,10 +46,11 @@ fn beam_search_returns_the_hand_computed_plan() {
             .scores
             .iter()
             .all(|s| t0.iter().any(|x| (s - x).abs() < 1e-9)));
-        // TT's loop: one reorder per expansion and prune, one step per sampled token.
+        // TT's loop: one reorder per expansion and prune, one step per sampled token except
+        // the last value token (nothing is decoded after it).
         let calls = m.calls();
         assert_eq!(calls.begin, 1);
-        assert_eq!(calls.step, 2 * 3 + 1);
+        assert_eq!(calls.step, 4 + 2);
         assert_eq!(calls.reorder, 3);
     }
 }
