@@ -5,7 +5,7 @@
 //! `cargo bench --bench portfolio` (add `-- --quick` or a filter such as `solve/native` to
 //! shorten it); docs/portfolio.md has the measured table and the exact command.
 
-use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, SamplingMode};
 use portfolio::instances::BeamTree;
 use portfolio::{smc_matrix, BackendKind, PortfolioProblem, SimilarityTracker};
 use std::hint::black_box;
@@ -34,8 +34,10 @@ fn problem(n: usize) -> PortfolioProblem {
 fn solve(c: &mut Criterion) {
     for kind in BackendKind::ALL {
         let mut group = c.benchmark_group(format!("solve/{kind}"));
+        // Flat sampling: Clarabel at N = 512 takes about a third of a second per solve.
         group
             .sample_size(10)
+            .sampling_mode(SamplingMode::Flat)
             .warm_up_time(Duration::from_millis(300))
             .measurement_time(Duration::from_secs(2));
         let backend = kind.build();
@@ -45,7 +47,7 @@ fn solve(c: &mut Criterion) {
                 .solve(&p)
                 .map(|s| s.weights.iter().filter(|&&w| w > 1e-9).count())
                 .unwrap_or(0);
-            tracing::info!(%kind, n, support, "instance");
+            eprintln!("{kind} N={n}: support size {support}");
             group.bench_with_input(BenchmarkId::from_parameter(n), &p, |b, p| {
                 b.iter(|| backend.solve(black_box(p)).expect("solves"))
             });
@@ -86,6 +88,8 @@ fn similarity(c: &mut Criterion) {
                 BatchSize::LargeInput,
             )
         });
+        // What a decoder pays per step: the update plus S written into a reused buffer.
+        let mut out = ndarray::Array2::zeros((n, n));
         group.bench_with_input(
             BenchmarkId::new("incremental+matrix", n),
             &before,
@@ -95,7 +99,7 @@ fn similarity(c: &mut Criterion) {
                     |t| {
                         t.extend(black_box(&last.parents), black_box(&tokens))
                             .expect("valid step");
-                        t.matrix()
+                        t.matrix_into(&mut out);
                     },
                     BatchSize::LargeInput,
                 )

@@ -101,7 +101,29 @@ impl PortfolioProblem {
                 }
             }
         }
-        let s = similarity.iter().copied().collect();
+        // Take the buffer as is when it is already row-major (the usual case): no N^2 copy.
+        let s = if similarity.is_standard_layout() {
+            let (data, offset) = similarity.into_raw_vec_and_offset();
+            match offset {
+                Some(0) if data.len() == n * n => data,
+                Some(o) => data
+                    .get(o..o + n * n)
+                    .map(<[f64]>::to_vec)
+                    .unwrap_or_default(),
+                None => Vec::new(),
+            }
+        } else {
+            similarity.iter().copied().collect()
+        };
+        if s.len() != n * n {
+            // Not reachable for an owned n x n array; checked rather than assumed.
+            return Err(ProblemError::SizeMismatch {
+                mu: n,
+                u: n,
+                rows: s.len() / n,
+                cols: n,
+            });
+        }
         Ok(Self {
             mu,
             u,
@@ -151,6 +173,13 @@ impl PortfolioProblem {
     pub fn similarity(&self) -> Array2<f64> {
         let n = self.len();
         Array2::from_shape_fn((n, n), |(i, j)| self.s[i * n + j])
+    }
+
+    /// Gives the similarity matrix back (without copying), e.g. to refill it with
+    /// [`crate::SimilarityTracker::matrix_into`] at the next decoding step.
+    pub fn into_similarity(self) -> Array2<f64> {
+        let n = self.len();
+        Array2::from_shape_vec((n, n), self.s).unwrap_or_else(|_| Array2::zeros((0, 0)))
     }
 
     /// The covariance `Sigma = U S U`.

@@ -193,6 +193,28 @@ impl SimilarityTracker {
         Array2::from_shape_fn((n, n), |(i, j)| self.counts[i * n + j] as f64 * scale)
     }
 
+    /// Writes `S` into `out`, reusing its buffer when it already has the right shape (the
+    /// matrix is rebuilt at every decoding step; at N = 512 a fresh one costs a 2 MB
+    /// allocation).
+    pub fn matrix_into(&self, out: &mut Array2<f64>) {
+        let n = self.rows;
+        if out.dim() != (n, n) {
+            *out = Array2::zeros((n, n));
+        }
+        let scale = if self.length == 0 {
+            0.0
+        } else {
+            1.0 / self.length as f64
+        };
+        for (o, &c) in out.iter_mut().zip(&self.counts) {
+            *o = if self.length == 0 {
+                1.0
+            } else {
+                c as f64 * scale
+            };
+        }
+    }
+
     /// Number of matching positions of rows `i` and `j`.
     pub fn matches(&self, i: usize, j: usize) -> u32 {
         self.counts[i * self.rows + j]

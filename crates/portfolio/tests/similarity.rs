@@ -53,7 +53,11 @@ proptest! {
         for step in &steps {
             tracker.extend(&step.parents, &step.token_slices()).unwrap();
             seqs = step.parents.iter().zip(&step.tokens).map(|(&p, tk)| seqs[p].iter().chain(tk).copied().collect()).collect();
-            prop_assert_eq!(tracker.matrix(), smc_matrix(&refs(&seqs)).unwrap());
+            let scratch = smc_matrix(&refs(&seqs)).unwrap();
+            prop_assert_eq!(&tracker.matrix(), &scratch);
+            let mut reused = ndarray::Array2::zeros((3, 3));
+            tracker.matrix_into(&mut reused);
+            prop_assert_eq!(&reused, &scratch);
             // A re-selection with repeats (PBS samples with replacement).
             let n = seqs.len();
             let pick: Vec<usize> = (0..n).map(|i| ((reselect >> (i % 61)) as usize + i * 7) % n).collect();

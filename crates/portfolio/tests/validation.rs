@@ -199,3 +199,21 @@ fn non_convergence_is_reported_not_hidden() {
         }
     }
 }
+
+#[test]
+fn similarity_round_trips_through_the_problem() {
+    // Row-major input is taken without a copy; transposed (column-major) input is copied in
+    // logical order. Both give back the same matrix.
+    let s = array![[1.0, 0.5, 0.2], [0.5, 1.0, 0.1], [0.2, 0.1, 1.0]];
+    let p = make(vec![0.0; 3], vec![1.0; 3], s.clone(), 1.0, 0.1).unwrap();
+    assert_eq!(p.similarity(), s);
+    let f = make(
+        vec![0.0; 3],
+        vec![1.0; 3],
+        s.clone().reversed_axes(),
+        1.0,
+        0.1,
+    )
+    .unwrap();
+    assert_eq!(f.into_similarity(), s);
+}
