@@ -17,12 +17,12 @@ fn native(p: &PortfolioProblem) -> Vec<f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
 
     /// Every backend returns a point of the simplex with a small KKT residual; the native
     /// solver's certificate is exact up to rounding.
     #[test]
-    fn feasible_and_kkt_certified(p in instance(40, 0.0..=1.0)) {
+    fn feasible_and_kkt_certified(p in instance(64, 0.0..=1.0)) {
         for kind in BackendKind::ALL {
             let sol = kind.build().solve(&p).unwrap();
             prop_assert!(sol.weights.iter().all(|&w| w >= 0.0), "{kind}");
@@ -35,7 +35,7 @@ proptest! {
     /// The three backends agree on the optimal value, and on the weights (the optimum is
     /// unique because alpha > 0 makes the problem strongly convex).
     #[test]
-    fn backends_agree(p in instance(40, 0.01..=1.0)) {
+    fn backends_agree(p in instance(64, 0.01..=1.0)) {
         let reference = NativeBackend::default().solve(&p).unwrap();
         let others: [Box<dyn QpBackend>; 2] = [Box::new(ClarabelBackend::default()), Box::new(OsqpBackend::default())];
         for b in others {
@@ -52,7 +52,7 @@ proptest! {
 
     /// Relabelling the candidates relabels the weights.
     #[test]
-    fn permutation_equivariant(p in instance(40, 0.01..=1.0), seed in any::<u64>()) {
+    fn permutation_equivariant(p in instance(64, 0.01..=1.0), seed in any::<u64>()) {
         let n = p.len();
         let mut perm: Vec<usize> = (0..n).collect();
         // Fisher-Yates with a tiny LCG, so the permutation is reproducible from `seed`.
@@ -75,7 +75,7 @@ proptest! {
 
     /// Adding a constant to every return changes nothing (the budget constraint absorbs it).
     #[test]
-    fn invariant_to_shifting_mu(p in instance(40, 0.01..=1.0), c in -100.0f64..100.0) {
+    fn invariant_to_shifting_mu(p in instance(64, 0.01..=1.0), c in -100.0f64..100.0) {
         let shifted: Vec<f64> = p.mu().iter().map(|m| m + c).collect();
         let q = with(&p, shifted, p.delta(), p.alpha());
         prop_assert!(max_abs_diff(&native(&p), &native(&q)) < 1e-9);
@@ -83,7 +83,7 @@ proptest! {
 
     /// Scaling mu, delta and alpha together scales the objective, not the argmin.
     #[test]
-    fn invariant_to_joint_scaling(p in instance(40, 0.01..=1.0), c in 0.01f64..100.0) {
+    fn invariant_to_joint_scaling(p in instance(64, 0.01..=1.0), c in 0.01f64..100.0) {
         let scaled: Vec<f64> = p.mu().iter().map(|m| m * c).collect();
         let q = with(&p, scaled, p.delta() * c, p.alpha() * c);
         prop_assert!(max_abs_diff(&native(&p), &native(&q)) < 1e-9);
@@ -92,7 +92,7 @@ proptest! {
     /// A dominant alpha makes the weights uniform: the optimum is within
     /// `max|grad of the rest| / (2 alpha)` of 1/N.
     #[test]
-    fn large_alpha_gives_uniform_weights(p in instance(40, 0.01..=1.0)) {
+    fn large_alpha_gives_uniform_weights(p in instance(64, 0.01..=1.0)) {
         let q = with(&p, p.mu().to_vec(), p.delta(), 1e6);
         let n = p.len() as f64;
         prop_assert!(native(&q).iter().all(|w| (w - 1.0 / n).abs() < 1e-5));
@@ -101,7 +101,7 @@ proptest! {
     /// Without risk and with a negligible alpha, all mass goes to the best return (when it is
     /// best by more than 2 alpha, the exact optimum is that vertex).
     #[test]
-    fn no_risk_puts_mass_on_argmax(p in instance(40, 0.01..=1.0)) {
+    fn no_risk_puts_mass_on_argmax(p in instance(64, 0.01..=1.0)) {
         let q = with(&p, p.mu().to_vec(), 0.0, 1e-9);
         let mut order: Vec<usize> = (0..p.len()).collect();
         order.sort_by(|&a, &b| p.mu()[b].total_cmp(&p.mu()[a]));
@@ -113,7 +113,7 @@ proptest! {
     /// With delta = 0 the problem is the Euclidean projection of mu / (2 alpha) onto the
     /// simplex, which has a sort-based closed form (Held et al. / Duchi et al. 2008).
     #[test]
-    fn zero_delta_is_a_simplex_projection(p in instance(40, 0.001..=1.0)) {
+    fn zero_delta_is_a_simplex_projection(p in instance(64, 0.001..=1.0)) {
         let q = with(&p, p.mu().to_vec(), 0.0, p.alpha());
         let y: Vec<f64> = p.mu().iter().map(|m| m / (2.0 * p.alpha())).collect();
         let mut sorted = y.clone();
@@ -131,7 +131,7 @@ proptest! {
 
     /// Raising one candidate's return never lowers its weight.
     #[test]
-    fn monotone_in_own_return(p in instance(40, 0.01..=1.0), pick in any::<prop::sample::Index>(), bump in 1e-6f64..1.0) {
+    fn monotone_in_own_return(p in instance(64, 0.01..=1.0), pick in any::<prop::sample::Index>(), bump in 1e-6f64..1.0) {
         let i = pick.index(p.len());
         let mut mu = p.mu().to_vec();
         mu[i] += bump;
@@ -154,7 +154,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
 
     /// Exact duplicates of the heaviest candidate (same std and similarity row, returns raised
     /// by `bumps`) with alpha = 0: Q is singular and the duplicates' split is non-unique. They
@@ -181,5 +181,26 @@ proptest! {
         mu_best[k] += bumps.iter().copied().fold(0.0, f64::max);
         let best = NativeBackend::default().solve(&with(&p, mu_best, p.delta(), 0.0)).unwrap();
         prop_assert!((sol.objective - best.objective).abs() < 1e-12 * scale(&p), "{} vs {}", sol.objective, best.objective);
+    }
+}
+
+/// At a decoding-sized instance (N = 128, paper defaults) all three backends reach the same
+/// optimum; the native one certifies it to rounding.
+#[test]
+fn backends_agree_at_decoding_size() {
+    let p = portfolio::instances::BeamTree {
+        candidates: 128,
+        ..Default::default()
+    }
+    .problem(11, 1.0, 0.1)
+    .unwrap();
+    let sols: Vec<_> = BackendKind::ALL
+        .iter()
+        .map(|k| k.build().solve(&p).unwrap())
+        .collect();
+    assert!(sols[0].kkt_residual < 1e-13, "{}", sols[0].kkt_residual);
+    for s in &sols[1..] {
+        assert!((s.objective - sols[0].objective).abs() < 1e-7);
+        assert!(max_abs_diff(&s.weights, &sols[0].weights) < 1e-4);
     }
 }
