@@ -476,23 +476,34 @@ impl OnnxModel {
             new_tokens.extend(picks.iter().map(|&r| tokens[r]));
             row_slot.extend(0..rows);
         }
-        let mut hist: Vec<Vec<Token>> = parents
-            .iter()
-            .zip(&new_tokens)
-            .map(|(&p, &t)| {
-                let old = &beams.slot_hist[p];
-                let mut h = Vec::with_capacity(old.len() + 1);
-                h.extend_from_slice(old);
-                h.push(t);
-                h
-            })
-            .collect();
-        let len = hist[0].len();
-        let start = window_start(len, beams.max_window, self.meta.transition_dim);
-        let vocab = self.meta.vocab_size;
         let cache = beams.cache.take().ok_or_else(|| {
             ModelError::InvalidCall("the previous call failed; call begin again".into())
         })?;
+        // Usually every slot continues with one token: extend the histories in place.
+        let in_place = parents.len() == beams.slot_hist.len()
+            && parents.iter().enumerate().all(|(i, &p)| i == p);
+        let mut hist: Vec<Vec<Token>> = if in_place {
+            let mut h = std::mem::take(&mut beams.slot_hist);
+            for (h, &t) in h.iter_mut().zip(&new_tokens) {
+                h.push(t);
+            }
+            h
+        } else {
+            parents
+                .iter()
+                .zip(&new_tokens)
+                .map(|(&p, &t)| {
+                    let old = &beams.slot_hist[p];
+                    let mut h = Vec::with_capacity(old.len() + 1);
+                    h.extend_from_slice(old);
+                    h.push(t);
+                    h
+                })
+                .collect()
+        };
+        let len = hist[0].len();
+        let start = window_start(len, beams.max_window, self.meta.transition_dim);
+        let vocab = self.meta.vocab_size;
         let computed = if start == beams.start {
             let identity =
                 parents.len() == cache.slots && parents.iter().enumerate().all(|(i, &p)| i == p);
