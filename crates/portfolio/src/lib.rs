@@ -7,6 +7,8 @@
 //! [`PortfolioProblem`], and asks a [`QpBackend`] (chosen by [`BackendKind`], as configs name
 //! it) for a [`Portfolio`] of weights on the simplex.
 
+#![deny(missing_docs)]
+
 mod backend;
 mod clarabel_backend;
 mod error;

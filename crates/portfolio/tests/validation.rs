@@ -217,3 +217,58 @@ fn similarity_round_trips_through_the_problem() {
     .unwrap();
     assert_eq!(f.into_similarity(), s);
 }
+
+#[test]
+fn degenerate_problems_solve_on_every_backend() {
+    // One candidate: the whole budget; no risk and no L2 (a linear program): the best return;
+    // zero stds with alpha > 0: the simplex projection of mu / (2 alpha), here (0.75, 0.25).
+    let one = make(vec![0.3], vec![0.2], array![[1.0]], 1.0, 0.1).unwrap();
+    let lp = make(vec![0.1, 0.4, 0.2], vec![0.5; 3], Array2::eye(3), 0.0, 0.0).unwrap();
+    let riskless = make(vec![0.2, 0.0], vec![0.0, 0.0], s2(), 1.0, 0.2).unwrap();
+    for kind in BackendKind::ALL {
+        let tol = if kind == BackendKind::Native {
+            1e-15
+        } else {
+            1e-5
+        };
+        let w = kind.build().solve(&one).unwrap().weights;
+        assert!((w[0] - 1.0).abs() < tol, "{kind}: {w:?}");
+        let w = kind.build().solve(&lp).unwrap().weights;
+        assert!((w[1] - 1.0).abs() < tol, "{kind}: {w:?}");
+        let w = kind.build().solve(&riskless).unwrap().weights;
+        assert!(
+            (w[0] - 0.75).abs() < tol && (w[1] - 0.25).abs() < tol,
+            "{kind}: {w:?}"
+        );
+    }
+}
+
+#[test]
+fn one_backend_solves_from_many_threads() {
+    // The native backend reuses one workspace; concurrent callers must still get exact answers.
+    let backend = std::sync::Arc::new(NativeBackend::default());
+    let p = std::sync::Arc::new(
+        portfolio::instances::BeamTree {
+            candidates: 64,
+            ..Default::default()
+        }
+        .problem(3, 1.0, 0.1)
+        .unwrap(),
+    );
+    let reference = backend.solve(&p).unwrap().weights;
+    let handles: Vec<_> = (0..4)
+        .map(|_| {
+            let (b, p) = (backend.clone(), p.clone());
+            std::thread::spawn(move || {
+                (0..50)
+                    .map(|_| b.solve(&p).unwrap().weights)
+                    .collect::<Vec<_>>()
+            })
+        })
+        .collect();
+    for h in handles {
+        for w in h.join().unwrap() {
+            assert_eq!(w, reference);
+        }
+    }
+}
