@@ -233,24 +233,29 @@ impl TokenSampler {
         Self::default()
     }
 
-    /// Filters `logits` with `chain` and samples one index from the softmax of the result.
-    /// Returns `None` if no token has positive probability. A row with a single survivor
-    /// (greedy without ties) consumes no randomness.
+    /// Filters `logits` with `chain` and samples one index from the softmax of the result,
+    /// never `exclude` (the search loop excludes the stop token: it is not a bin). Returns
+    /// `None` if no token has positive probability. A row with a single survivor (greedy
+    /// without ties) consumes no randomness.
     pub fn sample(
         &mut self,
         logits: &[f32],
         chain: &FilterChain,
+        exclude: Option<usize>,
         rng: &mut PlanRng,
     ) -> Option<usize> {
         if let [only] = chain.filters.as_slice() {
             if only.is_greedy() {
-                return greedy(logits, rng);
+                return greedy(logits, exclude, rng);
             }
         }
         self.row.clear();
         self.row.extend(logits.iter().map(|x| f64::from(*x)));
         for f in &chain.filters {
             f.apply(&mut self.row, &mut self.scratch);
+        }
+        if let Some(x) = exclude.and_then(|i| self.row.get_mut(i)) {
+            *x = f64::NEG_INFINITY;
         }
         let max = self.row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         if max == f64::NEG_INFINITY || max.is_nan() {
@@ -283,20 +288,26 @@ impl TokenSampler {
 
 /// Greedy decoding straight from the raw logits: the maximum, uniformly among exact ties (what
 /// sampling after `TopK(1)` does), without a softmax.
-fn greedy(logits: &[f32], rng: &mut PlanRng) -> Option<usize> {
-    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+fn greedy(logits: &[f32], exclude: Option<usize>, rng: &mut PlanRng) -> Option<usize> {
+    let candidates = || {
+        logits
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| Some(*i) != exclude)
+    };
+    let max = candidates()
+        .map(|(_, x)| *x)
+        .fold(f32::NEG_INFINITY, f32::max);
     if max == f32::NEG_INFINITY || max.is_nan() {
         return None;
     }
-    let ties = logits.iter().filter(|x| **x == max).count();
+    let ties = candidates().filter(|(_, x)| **x == max).count();
     let pick = if ties == 1 {
         0
     } else {
         rng.random_range(0..ties)
     };
-    logits
-        .iter()
-        .enumerate()
+    candidates()
         .filter(|(_, x)| **x == max)
         .nth(pick)
         .map(|(i, _)| i)
@@ -355,25 +366,41 @@ mod tests {
         let n = 40_000;
         let mut counts = [0usize; 4];
         for _ in 0..n {
-            counts[s.sample(&l, &FilterChain::new(), &mut rng).unwrap()] += 1;
+            counts[s.sample(&l, &FilterChain::new(), None, &mut rng).unwrap()] += 1;
         }
         for (c, p) in counts.iter().zip(probs) {
             let p = f64::from(p);
             let sd = (n as f64 * p * (1.0 - p)).sqrt();
             assert!((*c as f64 - n as f64 * p).abs() < 5.0 * sd, "{counts:?}");
         }
-        assert_eq!(s.sample(&l, &FilterChain::greedy(), &mut rng), Some(3));
+        assert_eq!(
+            s.sample(&l, &FilterChain::greedy(), None, &mut rng),
+            Some(3)
+        );
         // Greedy with a tie picks both tied tokens, never the others.
         let tied = [1.0f32, 5.0, 0.0, 5.0];
         let mut hit = [0usize; 4];
         for _ in 0..200 {
-            hit[s.sample(&tied, &FilterChain::greedy(), &mut rng).unwrap()] += 1;
+            hit[s
+                .sample(&tied, &FilterChain::greedy(), None, &mut rng)
+                .unwrap()] += 1;
         }
         assert!(
             hit[0] == 0 && hit[2] == 0 && hit[1] > 50 && hit[3] > 50,
             "{hit:?}"
         );
+        // The excluded token is never drawn, greedy or not.
+        assert_eq!(
+            s.sample(&tied, &FilterChain::greedy(), Some(3), &mut rng),
+            Some(1)
+        );
+        for _ in 0..100 {
+            assert_ne!(
+                s.sample(&l, &FilterChain::new(), Some(3), &mut rng),
+                Some(3)
+            );
+        }
         let dead = [f32::NEG_INFINITY; 3];
-        assert_eq!(s.sample(&dead, &FilterChain::new(), &mut rng), None);
+        assert_eq!(s.sample(&dead, &FilterChain::new(), None, &mut rng), None);
     }
 }

@@ -49,8 +49,11 @@ fn sample_rows(
     let logits = logits.as_standard_layout();
     for (row, l) in logits.outer_iter().enumerate() {
         let l = row_slice(&l)?;
+        // The stop token is not a bin: sampling is conditioned on a real bin (TT would sample
+        // it with the model's, normally negligible, probability and then fail to reconstruct).
+        let stop = l.len() - 1;
         let token = sampler
-            .sample(l, chain, rng)
+            .sample(l, chain, Some(stop), rng)
             .ok_or(DecodeError::EmptyDistribution { step, phase, row })?;
         out.push(token as Token);
     }
