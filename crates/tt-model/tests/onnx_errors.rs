@@ -8,8 +8,8 @@ use tt_model::{ModelError, OnnxModel, OnnxOptions, SequenceModel};
 
 /// A private copy of the small model that a test may damage.
 fn copy_model(tag: &str) -> PathBuf {
-    let dst = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("tt-damaged-{tag}-{}", std::process::id()));
+    let dst = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-damaged-{tag}"));
+    let _ = std::fs::remove_dir_all(&dst);
     std::fs::create_dir_all(&dst).unwrap();
     for f in ["model.json", "prefill.onnx", "decode.onnx", "state.pt"] {
         std::fs::copy(small_model().join(f), dst.join(f)).unwrap();
@@ -142,7 +142,8 @@ fn tokens_out_of_range_and_bad_calls() {
 fn non_finite_logits_are_reported() {
     // A model whose embedding of bin 5 of dimension 1 is infinite: finite logits until a
     // window holds that token.
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-nan-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("tt-nan");
+    let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let script = format!(
         "import torch, json\n\

@@ -37,31 +37,40 @@ pub fn make_model(dir: &Path, args: &[&str]) {
     );
 }
 
-/// A small model (K=3, M=2, D=7, V=10, 2 layers, 2 heads, 32 wide), made once per test binary.
+/// A small model (K=3, M=2, D=7, V=10, 2 layers, 2 heads, 32 wide), made once and reused while
+/// the exporter's sources are unchanged (the directory name is keyed on them; `model.json` is
+/// written last by the exporter, so its presence means a complete export).
 pub fn small_model() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir =
-            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-small-{}", std::process::id()));
-        make_model(
-            &dir,
-            &[
-                "--observation-dim",
-                "3",
-                "--action-dim",
-                "2",
-                "--vocab",
-                "10",
-                "--layers",
-                "2",
-                "--heads",
-                "2",
-                "--embd",
-                "32",
-                "--seed",
-                "3",
-            ],
-        );
+        let args = [
+            "--observation-dim",
+            "3",
+            "--action-dim",
+            "2",
+            "--vocab",
+            "10",
+            "--layers",
+            "2",
+            "--heads",
+            "2",
+            "--embd",
+            "32",
+            "--seed",
+            "3",
+        ];
+        let mut hasher = std::collections::hash_map::DefaultHasher::new();
+        for f in ["model.py", "export.py", "make_test_model.py"] {
+            let src =
+                std::fs::read(repo_root().join("models/tt").join(f)).expect("models/tt sources");
+            std::hash::Hash::hash(&src, &mut hasher);
+        }
+        std::hash::Hash::hash(&args, &mut hasher);
+        let key = std::hash::Hasher::finish(&hasher);
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-small-{key:016x}"));
+        if !dir.join("model.json").exists() {
+            make_model(&dir, &args);
+        }
         dir
     })
 }
@@ -97,6 +106,8 @@ pub fn reference_logits(model: &Path, windows: &[Vec<u32>]) -> Vec<Vec<Vec<f32>>
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&output).expect("read logits"))
             .expect("json");
+    let _ = std::fs::remove_file(&input);
+    let _ = std::fs::remove_file(&output);
     serde_json::from_value(v["logits"].clone()).expect("logits [[[f32]]]")
 }
 
