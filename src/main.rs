@@ -1,6 +1,7 @@
 //! `pbs`: the command line of the framework.
 
 mod cli;
+mod runner;
 
 use clap::Parser;
 

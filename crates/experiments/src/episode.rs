@@ -17,6 +17,8 @@ pub enum Outcome {
     TimeLimit,
     /// The environment terminated it early (e.g. the hopper fell).
     Terminated,
+    /// The simulation became unstable (non-finite state); the return counts the steps before.
+    Diverged,
 }
 
 /// Decoder diagnostics summarised over the episode.

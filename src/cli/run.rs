@@ -1,0 +1,71 @@
+//! `pbs run` and `pbs dry-run`: play an experiment's episodes (resuming), or list them.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use experiments::{Progress, RunOptions, Shard};
+
+use crate::runner::TaskRunner;
+
+/// Arguments of `pbs run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Experiment file (TOML, see docs/config-reference.md).
+    config: PathBuf,
+    /// Run only shard `i` of `n` (e.g. `0/4`).
+    #[arg(long)]
+    shard: Option<Shard>,
+    /// Episodes at once (overrides the config's `threads`).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// Arguments of `pbs dry-run`.
+#[derive(Debug, clap::Args)]
+pub struct DryRunArgs {
+    /// Experiment file.
+    config: PathBuf,
+    /// List only shard `i` of `n`.
+    #[arg(long)]
+    shard: Option<Shard>,
+}
+
+/// Validates the config, then runs every unfinished episode and prints what was done.
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let exp = super::load::experiment(&args.config)?;
+    let threads = args.threads.unwrap_or(exp.threads).max(1);
+    let assets = locomotion::assets_dir_from_env()?;
+    let runner = TaskRunner::new(assets, intra_threads(threads));
+    let summary = experiments::run(
+        &exp,
+        &runner,
+        &RunOptions {
+            shard: args.shard,
+            threads: Some(threads),
+            progress: Progress::Auto,
+        },
+    )
+    .with_context(|| format!("running {}", args.config.display()))?;
+    println!(
+        "{}: {} runs, {} already done, {} completed now; results in {}",
+        exp.name,
+        summary.total,
+        summary.skipped,
+        summary.completed,
+        exp.output.display()
+    );
+    Ok(())
+}
+
+/// ONNX Runtime threads per session: the cores divided among the episodes running at once.
+fn intra_threads(episodes: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    (cores / episodes).max(1)
+}
+
+/// Validates the config and prints the runs it expands to.
+pub fn dry_run(args: DryRunArgs) -> anyhow::Result<()> {
+    let exp = super::load::experiment(&args.config)?;
+    print!("{}", experiments::dry_run(&exp, args.shard)?);
+    Ok(())
+}

@@ -1,0 +1,57 @@
+//! `pbs slurm`: a Slurm job-array script whose task `i` runs shard `i/n` of an experiment.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use experiments::slurm::{write_slurm_script, SlurmOptions};
+
+/// Arguments of `pbs slurm`.
+#[derive(Debug, clap::Args)]
+pub struct SlurmArgs {
+    /// Experiment file.
+    config: PathBuf,
+    /// Number of shards (array tasks).
+    #[arg(long)]
+    shards: u64,
+    /// Where to write the script.
+    #[arg(long)]
+    script: PathBuf,
+    /// Slurm partition.
+    #[arg(long)]
+    partition: Option<String>,
+    /// Time limit per task (Slurm syntax, e.g. `02:00:00`).
+    #[arg(long)]
+    time: Option<String>,
+    /// At most this many tasks at once.
+    #[arg(long)]
+    max_parallel: Option<u64>,
+}
+
+/// Validates the config (so a bad one fails here, not in every array task) and writes the script.
+pub fn run(args: SlurmArgs) -> anyhow::Result<()> {
+    if args.shards == 0 {
+        anyhow::bail!("--shards must be at least 1");
+    }
+    let exp = super::load::experiment(&args.config)?;
+    let pbs = std::env::current_exe().context("locating the pbs binary")?;
+    let config = std::path::absolute(&args.config)
+        .with_context(|| format!("resolving {}", args.config.display()))?;
+    let command = vec![
+        pbs.display().to_string(),
+        "run".into(),
+        config.display().to_string(),
+    ];
+    let mut options = SlurmOptions::for_experiment(&exp, args.shards, command);
+    options.partition = args.partition;
+    options.time = args.time;
+    options.max_parallel = args.max_parallel;
+    write_slurm_script(&options, &args.script)?;
+    println!(
+        "wrote {} ({} array tasks; logs in {}); submit with: sbatch {}",
+        args.script.display(),
+        args.shards,
+        options.log_dir.display(),
+        args.script.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,250 @@
+//! One episode: reset the environment with the run's seed, plan every step with TT's closed
+//! loop, execute the plan's first action, and report each step's time by component.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use decoders::{build_decoder, PlanDiagnostics, PlanRng, Planner, PlannerConfig};
+use experiments::{
+    Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, RunError, RunSpec,
+    StepReport,
+};
+use locomotion::{d4rl_normalized_score, EnvFactory, EnvId, StepOutcome};
+use rand::SeedableRng;
+use tt_model::{Discretizer, OnnxOptions};
+
+use super::models::ModelPool;
+
+/// Plays episodes of any registered env with any exported model and registered decoder.
+/// Shared by all worker threads: MuJoCo models and ONNX sessions are loaded once and reused,
+/// each episode gets its own simulation state, decoder and generator.
+#[derive(Debug)]
+pub struct TaskRunner {
+    assets: std::path::PathBuf,
+    envs: Mutex<HashMap<EnvId, EnvFactory>>,
+    models: ModelPool,
+}
+
+impl TaskRunner {
+    /// A runner reading MuJoCo assets from `assets` whose ONNX sessions use `intra_threads`
+    /// threads each (1 when several episodes run at once, so they do not oversubscribe).
+    pub fn new(assets: std::path::PathBuf, intra_threads: usize) -> Self {
+        TaskRunner {
+            assets,
+            envs: Mutex::new(HashMap::new()),
+            models: ModelPool::new(OnnxOptions {
+                intra_threads: intra_threads.max(1),
+                ..OnnxOptions::default()
+            }),
+        }
+    }
+
+    fn factory(&self, id: EnvId) -> Result<EnvFactory, RunError> {
+        let mut envs = self
+            .envs
+            .lock()
+            .map_err(|_| RunError::new("env factory lock poisoned by a panicked episode"))?;
+        if let Some(f) = envs.get(&id) {
+            return Ok(f.clone());
+        }
+        let f = EnvFactory::new(id, &self.assets)
+            .map_err(|e| RunError::new(format!("loading {id}: {e}")))?;
+        envs.insert(id, f.clone());
+        Ok(f)
+    }
+}
+
+/// Per-episode accumulation of the decoder's diagnostics.
+#[derive(Default)]
+struct EpisodeDiagnostics {
+    effective_beam_width: Vec<f64>,
+    portfolio_size: Vec<f64>,
+    solver_failures: u64,
+}
+
+impl EpisodeDiagnostics {
+    /// Records one plan: its effective beam width (distinct kept sequences, averaged over the
+    /// planning steps), PBS's portfolio effective size `1 / sum w^2`, and solver failures.
+    fn add(&mut self, plan: &PlanDiagnostics) {
+        let steps = &plan.steps;
+        if !steps.is_empty() {
+            let sum: usize = steps.iter().map(|s| s.effective_beam_width).sum();
+            self.effective_beam_width
+                .push(sum as f64 / steps.len() as f64);
+        }
+        let sizes: Vec<f64> = steps
+            .iter()
+            .filter_map(|s| s.portfolio.as_ref())
+            .map(|p| 1.0 / p.weights.iter().map(|w| w * w).sum::<f64>())
+            .filter(|x| x.is_finite())
+            .collect();
+        if !sizes.is_empty() {
+            self.portfolio_size
+                .push(sizes.iter().sum::<f64>() / sizes.len() as f64);
+        }
+        self.solver_failures += plan.solver_events().count() as u64;
+    }
+
+    fn finish(self) -> (Diagnostics, BTreeMap<String, Vec<f64>>) {
+        let mean = |xs: &[f64]| (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64);
+        let mut extra = BTreeMap::new();
+        if let Some(m) = mean(&self.portfolio_size) {
+            extra.insert("mean_portfolio_effective_size".to_string(), m);
+        }
+        let diagnostics = Diagnostics {
+            mean_effective_beam_width: mean(&self.effective_beam_width),
+            solver_failures: self.solver_failures,
+            extra,
+        };
+        let mut series = BTreeMap::new();
+        series.insert(
+            "effective_beam_width".to_string(),
+            self.effective_beam_width,
+        );
+        if !self.portfolio_size.is_empty() {
+            series.insert("portfolio_effective_size".to_string(), self.portfolio_size);
+        }
+        (diagnostics, series)
+    }
+}
+
+impl EpisodeRunner for TaskRunner {
+    fn run_episode(
+        &self,
+        spec: &RunSpec,
+        observer: &mut dyn EpisodeObserver,
+    ) -> Result<EpisodeResult, RunError> {
+        let id: EnvId = spec
+            .env
+            .parse()
+            .map_err(|e| RunError::new(format!("env {:?}: {e}", spec.env)))?;
+        let mut env = self.factory(id)?.make();
+        let mut model = self
+            .models
+            .take(&spec.model, &spec.model_hash)
+            .map_err(RunError::new)?;
+        let result = play(spec, id, &mut *env, &mut model, observer);
+        self.models.give_back(model);
+        result
+    }
+
+    fn versions(&self) -> BTreeMap<String, String> {
+        let mut v = BTreeMap::new();
+        v.insert("pbs".into(), env!("CARGO_PKG_VERSION").into());
+        v.insert("mujoco".into(), mujoco_rs::mujoco_version().to_string());
+        v.insert("onnxruntime".into(), onnxruntime_version());
+        v
+    }
+}
+
+/// The runtime's release from its build string (`git-branch=rel-1.31.1, ...`), else the string.
+fn onnxruntime_version() -> String {
+    let info = ort::info();
+    info.split([',', ' '])
+        .find_map(|part| part.strip_prefix("git-branch=rel-"))
+        .map(String::from)
+        .unwrap_or_else(|| info.trim().to_string())
+}
+
+fn play(
+    spec: &RunSpec,
+    id: EnvId,
+    env: &mut dyn locomotion::Env,
+    model: &mut tt_model::OnnxModel,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult, RunError> {
+    let meta = model.metadata().clone();
+    let discretizer = Discretizer::from_metadata(&meta)
+        .map_err(|e| RunError::new(format!("model {}: {e}", spec.model.display())))?;
+    let decoder = build_decoder(&spec.decoder_kind, spec.params.clone())
+        .map_err(|e| RunError::new(e.to_string()))?;
+    let mut planner = Planner::new(
+        decoder,
+        model,
+        discretizer,
+        PlannerConfig::from_metadata(&meta),
+    )
+    .map_err(|e| RunError::new(e.to_string()))?;
+    let mut rng = PlanRng::seed_from_u64(spec.seed);
+    let mut obs = env.reset(spec.seed);
+    let mut diag = EpisodeDiagnostics::default();
+    let (mut raw_return, mut length) = (0.0, 0u64);
+    let mut outcome = Outcome::TimeLimit;
+    while length < spec.episode_length {
+        let start = Instant::now();
+        let (action, plan) = planner
+            .act(&obs, &mut rng)
+            .map_err(|e| RunError::new(format!("step {length}: planning: {e}")))?;
+        let planned = start.elapsed();
+        let env_start = Instant::now();
+        let step = env
+            .step(&action)
+            .map_err(|e| RunError::new(format!("step {length}: env: {e}")))?;
+        let env_time = env_start.elapsed();
+        diag.add(&plan);
+        length += 1;
+        // A diverged step's reward is NaN by contract: the return counts the steps before it.
+        let reward = if step.outcome == StepOutcome::Diverged {
+            0.0
+        } else {
+            step.reward
+        };
+        raw_return += reward;
+        if step.outcome == StepOutcome::Running {
+            planner
+                .observe(&obs, &action, reward)
+                .map_err(|e| RunError::new(format!("step {length}: context: {e}")))?;
+        }
+        observer.on_step(&StepReport {
+            reward,
+            components: &components(&plan, planned, env_time, start.elapsed()),
+        });
+        match step.outcome {
+            StepOutcome::Running => obs = step.observation,
+            StepOutcome::Truncated => break,
+            StepOutcome::Terminated => {
+                outcome = Outcome::Terminated;
+                break;
+            }
+            StepOutcome::Diverged => {
+                tracing::warn!(run = %spec.run_id, step = length, "simulation diverged");
+                outcome = Outcome::Diverged;
+                break;
+            }
+        }
+    }
+    let (diagnostics, series) = diag.finish();
+    Ok(EpisodeResult {
+        raw_return,
+        normalized_return: d4rl_normalized_score(id.family, raw_return),
+        length,
+        outcome,
+        diagnostics,
+        series,
+    })
+}
+
+/// The step's wall time split into the decoder's own components, the env, and the rest
+/// (planner bookkeeping, diagnostics), so the parts sum to the whole.
+fn components(
+    plan: &PlanDiagnostics,
+    planned: Duration,
+    env: Duration,
+    total: Duration,
+) -> [(&'static str, Duration); 5] {
+    let secs = |s: f64| Duration::from_secs_f64(s.max(0.0));
+    let t = &plan.timings;
+    let model = secs(t.model);
+    let scoring = secs(t.scoring);
+    let solver = secs(t.solver);
+    let inside = (model + scoring + solver).min(planned);
+    let other = total.saturating_sub(inside + env);
+    [
+        ("model", model),
+        ("scoring", scoring),
+        ("solver", solver),
+        ("env", env),
+        ("other", other),
+    ]
+}

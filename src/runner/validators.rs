@@ -1,0 +1,130 @@
+//! The config-time checks of `experiments` implemented over the real crates: decoder kinds and
+//! parameters through the decoders registry, environment ids and model layouts through
+//! locomotion and tt-model. Everything a config can get wrong is caught here, before any episode.
+
+use std::path::Path;
+
+use decoders::{build_decoder, decoder_names, ConfigError};
+use experiments::{DecoderValidator, EnvModelChecker, ModelInfo, ParamError};
+use locomotion::EnvId;
+use tt_model::{ModelMetadata, OnnxModel, OnnxOptions};
+
+/// Validates decoder tables by building the decoder, so a config is accepted exactly when the
+/// registry can construct what it names.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct RegistryValidator;
+
+impl DecoderValidator for RegistryValidator {
+    fn kinds(&self) -> Vec<String> {
+        decoder_names().into_iter().map(String::from).collect()
+    }
+
+    fn validate(&self, kind: &str, params: &toml::Table) -> Result<(), ParamError> {
+        build_decoder(kind, params.clone())
+            .map(|_| ())
+            .map_err(param_error)
+    }
+}
+
+/// Maps a registry error to the field it names, so the config loader can point at that key.
+fn param_error(e: ConfigError) -> ParamError {
+    match e {
+        ConfigError::Value { field, reason, .. } => ParamError::field(field, reason),
+        ConfigError::Parse { message, .. } => ParamError::from_message(message),
+        other => ParamError {
+            field: None,
+            message: other.to_string(),
+        },
+    }
+}
+
+/// Checks environment ids against locomotion's registry and a model directory's layout against
+/// its environment; the model is loaded once (graphs, checksums, probe run) to take its hash.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct ModelChecker;
+
+impl EnvModelChecker for ModelChecker {
+    fn env_ids(&self) -> Vec<String> {
+        EnvId::ALL.iter().map(|id| id.to_string()).collect()
+    }
+
+    fn check(&self, env: &str, model: &Path) -> Result<ModelInfo, String> {
+        let id: EnvId = env.parse().map_err(|e| format!("{e}"))?;
+        let meta_path = model.join("model.json");
+        if !meta_path.is_file() {
+            return Err(format!(
+                "{} does not exist: {} is not an exported model (docs/model-format.md)",
+                meta_path.display(),
+                model.display()
+            ));
+        }
+        let meta = ModelMetadata::load(&meta_path).map_err(|e| e.to_string())?;
+        check_layout(id, &meta, model)?;
+        let options = OnnxOptions {
+            intra_threads: 1,
+            ..OnnxOptions::default()
+        };
+        let loaded = OnnxModel::load(model, options).map_err(|e| e.to_string())?;
+        Ok(ModelInfo {
+            hash: loaded.model_hash().to_string(),
+        })
+    }
+}
+
+/// The model's observation and action sizes (and env id, when its metadata records one) must
+/// be the environment's.
+fn check_layout(id: EnvId, meta: &ModelMetadata, model: &Path) -> Result<(), String> {
+    let (k, m) = (id.observation_dim(), id.action_dim());
+    if meta.observation_dim != k || meta.action_dim != m {
+        return Err(format!(
+            "model {} has observation_dim {} and action_dim {}, but {id} has observation_dim {k} \
+             and action_dim {m}",
+            model.display(),
+            meta.observation_dim,
+            meta.action_dim
+        ));
+    }
+    if let Some(recorded) = &meta.env {
+        // Ids like "HalfCheetah-v5" compare by family (v4 and v5 share dynamics); D4RL names
+        // like "halfcheetah-medium-v2" (converted TT checkpoints) by their family prefix.
+        let same_family = match recorded.parse::<EnvId>() {
+            Ok(r) => r.family == id.family,
+            Err(_) => recorded
+                .to_ascii_lowercase()
+                .starts_with(&id.family.name().to_ascii_lowercase()),
+        };
+        if !same_family {
+            return Err(format!(
+                "model {} was trained for {recorded:?}, not for {id}",
+                model.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn registry_errors_name_their_field() {
+        // Compared against the decoders registry's own validation of a known-bad table.
+        let v = RegistryValidator;
+        let bad: toml::Table = toml::from_str("beam_width = 0").unwrap();
+        let e = v.validate("beam", &bad).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("beam_width"), "{e}");
+        let unknown: toml::Table = toml::from_str("widht = 3").unwrap();
+        let e = v.validate("beam", &unknown).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("widht"), "{e}");
+        assert!(v.validate("beam", &toml::Table::new()).is_ok());
+        assert!(v.kinds().contains(&"pbs".to_string()));
+    }
+
+    #[test]
+    fn env_ids_are_locomotions() {
+        let ids = ModelChecker.env_ids();
+        assert_eq!(ids.len(), EnvId::ALL.len());
+        assert!(ids.contains(&"HalfCheetah-v5".to_string()));
+    }
+}

@@ -1,0 +1,199 @@
+//! The `pbs` binary end to end: config errors point into the file, a tiny real experiment
+//! (MuJoCo HalfCheetah + a random ONNX TT + beam and PBS) runs deterministically with
+//! returns normalised as locomotion's D4RL function says, and `pbs report` writes its files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn pbs(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pbs"))
+        .args(args)
+        .env("CI", "1")
+        .output()
+        .expect("start pbs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A random TT with HalfCheetah's layout (K = 17, M = 6), written once per build tree by the
+/// exporter the real models use.
+fn test_model() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = Path::new(ROOT).join("target/test-models/cli-hc-k17-m6");
+        if !dir.join("model.json").exists() {
+            let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
+            let status = Command::new(py)
+                .current_dir(ROOT)
+                .env("PYTHONPATH", "models")
+                .args(["-m", "tt.make_test_model", "--out"])
+                .arg(&dir)
+                .args(["--observation-dim", "17", "--action-dim", "6"])
+                .args([
+                    "--layers", "2", "--heads", "2", "--embd", "64", "--seed", "0",
+                ])
+                .status()
+                .expect("run tt.make_test_model");
+            assert!(status.success(), "tt.make_test_model failed");
+        }
+        dir
+    })
+}
+
+/// A fresh scratch directory under target/ for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(ROOT).join("target/cli-tests").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn config(dir: &Path, output: &str, extra_top: &str) -> PathBuf {
+    let model = test_model().display().to_string();
+    let text = format!(
+        r#"name = "cli-test"
+output = "{output}"
+threads = 2
+episode_length = 4
+seeds = [3, 4]
+{extra_top}
+[[env]]
+id = "HalfCheetah-v5"
+dataset = "halfcheetah-random-tt"
+model = "{model}"
+
+[[decoder]]
+name = "beam"
+kind = "beam"
+params = {{ beam_width = 4, horizon = 2, n_expand = 2 }}
+
+[[decoder]]
+name = "pbs"
+kind = "pbs"
+params = {{ beam_width = 4, horizon = 2, n_expand = 2 }}
+"#
+    );
+    let path = dir.join(format!("{output}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn records(results: &Path) -> Vec<serde_json::Value> {
+    let mut out: Vec<serde_json::Value> = Vec::new();
+    for entry in std::fs::read_dir(results.join("records")).unwrap() {
+        let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            out.push(serde_json::from_str(line).unwrap());
+        }
+    }
+    out.sort_by_key(|r| r["run_id"].as_str().unwrap().to_string());
+    out
+}
+
+#[test]
+fn dry_run_points_at_a_bad_key() {
+    // Compared against the position of the misspelt key in the file we wrote.
+    let dir = scratch("bad-key");
+    let path = config(&dir, "bad", "episode_lenght = 3\n");
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(!out.status.success(), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = std::fs::read_to_string(&path)
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with("episode_lenght"))
+        .unwrap()
+        + 1;
+    let want = format!("{}:{line}:1:", path.display());
+    assert!(err.contains(&want), "expected {want:?} in:\n{}", text(&out));
+    assert!(err.contains("episode_lenght"), "{}", text(&out));
+}
+
+#[test]
+fn dry_run_lists_every_run() {
+    // 1 env x 2 decoders x 2 seeds, as the config reference's expansion rule gives.
+    let dir = scratch("dry-run");
+    let path = config(&dir, "listing", "");
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out));
+    let listing = String::from_utf8_lossy(&out.stdout);
+    let pending = listing.lines().filter(|l| l.contains(" pending ")).count();
+    assert_eq!(pending, 4, "{listing}");
+}
+
+#[test]
+fn run_is_deterministic_normalised_and_reported() {
+    let dir = scratch("run");
+    let a = config(&dir, "a", "");
+    let b = config(&dir, "b", "");
+    for cfg in [&a, &b] {
+        let out = pbs(&["run", cfg.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    let (ra, rb) = (records(&dir.join("a")), records(&dir.join("b")));
+    assert_eq!(ra.len(), 4);
+    let family = locomotion::EnvFamily::HalfCheetah;
+    for r in &ra {
+        let raw = r["raw_return"].as_f64().unwrap();
+        assert!(raw.is_finite() && raw != 0.0, "{r}");
+        // Compared against locomotion's D4RL normalisation, computed independently here.
+        let norm = r["normalized_return"].as_f64().unwrap();
+        assert_eq!(norm, locomotion::d4rl_normalized_score(family, raw));
+        assert_eq!(r["length"], 4);
+        assert_eq!(r["outcome"], "time_limit");
+        let ebw = r["series"]["effective_beam_width"].as_array().unwrap();
+        assert_eq!(ebw.len(), 4);
+        let components = r["timing"]["components_mean_s"].as_object().unwrap();
+        for c in ["model", "env", "solver", "scoring", "other"] {
+            assert!(components.contains_key(c), "{c} missing in {r}");
+        }
+    }
+    // PBS episodes carry the portfolio's effective size, beam episodes do not.
+    for r in &ra {
+        let size = &r["diagnostics"]["extra"]["mean_portfolio_effective_size"];
+        assert_eq!(size.is_number(), r["decoder"] == "pbs", "{r}");
+    }
+    // Identical apart from timings: two independent processes, same config and seeds.
+    let strip = |mut r: serde_json::Value| {
+        r.as_object_mut().unwrap().remove("timing");
+        r
+    };
+    for (x, y) in ra.into_iter().zip(rb) {
+        assert_eq!(strip(x), strip(y));
+    }
+
+    let report = dir.join("report");
+    let out = pbs(&[
+        "report",
+        dir.join("a").to_str().unwrap(),
+        report.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    let table = std::fs::read_to_string(report.join("table1.md")).unwrap();
+    assert!(table.contains("halfcheetah-random-tt"), "{table}");
+    assert!(table.contains("pbs") && table.contains("beam"), "{table}");
+    let svgs: Vec<_> = std::fs::read_dir(report.join("plots"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "svg"))
+        .collect();
+    assert!(!svgs.is_empty(), "no SVG plots in {}", report.display());
+    for svg in svgs {
+        let body = std::fs::read_to_string(svg.path()).unwrap();
+        assert!(
+            body.starts_with("<svg") || body.contains("<svg"),
+            "{:?}",
+            svg.path()
+        );
+    }
+}
