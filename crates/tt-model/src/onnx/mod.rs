@@ -34,6 +34,10 @@ pub struct OnnxOptions {
     /// Threads ONNX Runtime may use inside one operator. 2 was ~2x faster than 1 on an idle
     /// 2-core machine; with several processes per machine, 1 each can be better.
     pub intra_threads: usize,
+    /// Whether idle intra-op threads spin waiting for work (ONNX Runtime's default). Spinning
+    /// lowers latency on an idle machine and wastes cores on a shared one; turn it off when
+    /// several processes share the CPUs.
+    pub intra_spinning: bool,
     /// How cache re-fills after a crop are computed.
     pub refill: RefillStrategy,
     /// Compute identical beams (same history) once. Exact: identical inputs, identical logits.
@@ -46,6 +50,7 @@ impl Default for OnnxOptions {
     fn default() -> Self {
         Self {
             intra_threads: 2,
+            intra_spinning: true,
             refill: RefillStrategy::default(),
             deduplicate: true,
             verify_checksums: true,
@@ -90,7 +95,7 @@ impl std::fmt::Debug for OnnxModel {
     }
 }
 
-fn session(bytes: &[u8], path: &Path, threads: usize) -> Result<Session, ModelError> {
+fn session(bytes: &[u8], path: &Path, options: &OnnxOptions) -> Result<Session, ModelError> {
     let env = env::environment()?;
     let fail =
         |e: &dyn std::fmt::Display| load_err(path, format!("ONNX Runtime rejected the graph: {e}"));
@@ -98,7 +103,9 @@ fn session(bytes: &[u8], path: &Path, threads: usize) -> Result<Session, ModelEr
         .map_err(|e| fail(&e))?
         .with_optimization_level(GraphOptimizationLevel::Level3)
         .map_err(|e| fail(&e))?
-        .with_intra_threads(threads)
+        .with_intra_threads(options.intra_threads)
+        .map_err(|e| fail(&e))?
+        .with_intra_op_spinning(options.intra_spinning)
         .map_err(|e| fail(&e))?
         .commit_from_memory(bytes)
         .map_err(|e| fail(&e))
@@ -118,8 +125,8 @@ impl OnnxModel {
         let pre = files::read_graph(&dir, &meta.graphs.prefill, options.verify_checksums)?;
         let dec = files::read_graph(&dir, &meta.graphs.decode, options.verify_checksums)?;
         let hash = files::model_hash(&meta_bytes, &pre, &dec);
-        let prefill = session(&pre.bytes, &pre.path, options.intra_threads)?;
-        let decode = session(&dec.bytes, &dec.path, options.intra_threads)?;
+        let prefill = session(&pre.bytes, &pre.path, &options)?;
+        let decode = session(&dec.bytes, &dec.path, &options)?;
         let (i, o) = graph::prefill_ports(&meta);
         graph::check_signature(&prefill, &pre.path, &i, &o)?;
         let (i, o) = graph::decode_ports(&meta);
