@@ -12,6 +12,8 @@ echo "== cargo clippy"
 cargo clippy --workspace --all-targets -- -D warnings
 echo "== cargo test"
 cargo test --workspace --release
+echo "== Slurm (single-node cluster; needs root)"
+scripts/test-slurm.sh
 echo "== pytest"
 set +e
 python -m pytest -q models

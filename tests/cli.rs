@@ -197,3 +197,72 @@ fn run_is_deterministic_normalised_and_reported() {
         );
     }
 }
+
+#[test]
+fn shards_merge_into_the_whole_experiment() {
+    // Compared against the experiment's expansion: 2 shards together hold each of the 4 runs
+    // exactly once, and `pbs merge` of the two is idempotent.
+    let dir = scratch("shards");
+    let s0 = config(&dir, "s0", "");
+    let s1 = config(&dir, "s1", "");
+    for (cfg, shard) in [(&s0, "0/2"), (&s1, "1/2")] {
+        let out = pbs(&[
+            "run",
+            cfg.to_str().unwrap(),
+            "--shard",
+            shard,
+            "--threads",
+            "1",
+        ]);
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    let (a, b) = (records(&dir.join("s0")), records(&dir.join("s1")));
+    assert_eq!(a.len() + b.len(), 4);
+    let merged = dir.join("merged");
+    let (m, i0, i1) = (merged.join(""), dir.join("s0"), dir.join("s1"));
+    for _ in 0..2 {
+        let out = pbs(&[
+            "merge",
+            m.to_str().unwrap(),
+            i0.to_str().unwrap(),
+            i1.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    let all = records(&merged);
+    assert_eq!(all.len(), 4);
+    let mut ids: Vec<&str> = all.iter().map(|r| r["run_id"].as_str().unwrap()).collect();
+    ids.dedup();
+    assert_eq!(ids.len(), 4);
+}
+
+#[test]
+fn slurm_script_runs_the_shards() {
+    // Compared against Slurm's job-array syntax: tasks 0..n-1, each running `pbs run CONFIG
+    // --shard $SLURM_ARRAY_TASK_ID/n` on the absolute config path.
+    let dir = scratch("slurm");
+    let cfg = config(&dir, "sl", "");
+    let script = dir.join("job.sh");
+    let out = pbs(&[
+        "slurm",
+        cfg.to_str().unwrap(),
+        "--shards",
+        "3",
+        "--script",
+        script.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    let body = std::fs::read_to_string(&script).unwrap();
+    assert!(body.contains("--array=0-2"), "{body}");
+    assert!(body.contains(&cfg.display().to_string()), "{body}");
+    assert!(body.contains("SLURM_ARRAY_TASK_ID"), "{body}");
+    let zero = pbs(&[
+        "slurm",
+        cfg.to_str().unwrap(),
+        "--shards",
+        "0",
+        "--script",
+        script.to_str().unwrap(),
+    ]);
+    assert!(!zero.status.success(), "{}", text(&zero));
+}

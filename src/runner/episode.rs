@@ -248,3 +248,64 @@ fn components(
         ("other", other),
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use decoders::{PortfolioStep, StepDiagnostics, Timings};
+
+    fn plan(widths: &[usize], weights: Option<Vec<f64>>) -> PlanDiagnostics {
+        PlanDiagnostics {
+            steps: widths
+                .iter()
+                .map(|&w| StepDiagnostics {
+                    effective_beam_width: w,
+                    portfolio: weights.clone().map(|weights| PortfolioStep {
+                        weights,
+                        ..PortfolioStep::default()
+                    }),
+                    ..StepDiagnostics::default()
+                })
+                .collect(),
+            timings: Timings {
+                model: 0.5,
+                scoring: 0.1,
+                solver: 0.2,
+                other: 0.05,
+                total: 0.9,
+            },
+            ..PlanDiagnostics::default()
+        }
+    }
+
+    #[test]
+    fn components_sum_to_the_step() {
+        // Compared against the step's measured wall time: the parts must add up to it.
+        let p = plan(&[1], None);
+        let total = Duration::from_millis(1200);
+        let parts = components(
+            &p,
+            Duration::from_millis(900),
+            Duration::from_millis(100),
+            total,
+        );
+        let sum: Duration = parts.iter().map(|(_, d)| *d).sum();
+        assert_eq!(sum, total);
+        assert_eq!(parts[0], ("model", Duration::from_millis(500)));
+        assert_eq!(parts[4], ("other", Duration::from_millis(300)));
+    }
+
+    #[test]
+    fn diagnostics_average_over_planning_steps() {
+        // Hand-computed: widths (4 + 2) / 2 = 3; weights (0.5, 0.5) give 1 / 0.5 = 2.
+        let mut d = EpisodeDiagnostics::default();
+        d.add(&plan(&[4, 2], Some(vec![0.5, 0.5])));
+        d.add(&plan(&[1, 1], Some(vec![1.0, 0.0])));
+        let (diag, series) = d.finish();
+        assert_eq!(series["effective_beam_width"], vec![3.0, 1.0]);
+        assert_eq!(series["portfolio_effective_size"], vec![2.0, 1.0]);
+        assert_eq!(diag.mean_effective_beam_width, Some(2.0));
+        assert_eq!(diag.extra["mean_portfolio_effective_size"], 1.5);
+        assert_eq!(diag.solver_failures, 0);
+    }
+}
