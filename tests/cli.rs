@@ -266,3 +266,39 @@ fn slurm_script_runs_the_shards() {
     ]);
     assert!(!zero.status.success(), "{}", text(&zero));
 }
+
+#[test]
+fn shipped_configs_are_valid() {
+    // Every experiments/*.toml, checked by the real decoder registry and env registry; the
+    // shipped model may not be trained yet, so its path is replaced by the test model (same
+    // HalfCheetah layout) and the output by a scratch directory.
+    let dir = scratch("shipped");
+    let model = test_model().display().to_string();
+    let mut checked = 0;
+    for entry in std::fs::read_dir(Path::new(ROOT).join("experiments")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let body: String = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                if l.starts_with("model = ") {
+                    format!("model = {model:?}")
+                } else if l.starts_with("output = ") {
+                    "output = \"out\"".to_string()
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let copy = dir.join(path.file_name().unwrap());
+        std::fs::write(&copy, body).unwrap();
+        let out = pbs(&["dry-run", copy.to_str().unwrap()]);
+        assert!(out.status.success(), "{}: {}", path.display(), text(&out));
+        checked += 1;
+    }
+    assert!(checked >= 2, "found {checked} configs");
+}
