@@ -138,13 +138,26 @@ impl EpisodeRunner for TaskRunner {
     }
 }
 
-/// The runtime's release from its build string (`git-branch=rel-1.31.1, ...`), else the string.
+/// The runtime's release, read from the library's file name (`libonnxruntime.so.1.31.1`, as
+/// `ORT_DYLIB_PATH` names it), with the commit from its build string; the whole build string
+/// when the file name carries no version.
 fn onnxruntime_version() -> String {
     let info = ort::info();
-    info.split([',', ' '])
-        .find_map(|part| part.strip_prefix("git-branch=rel-"))
-        .map(String::from)
-        .unwrap_or_else(|| info.trim().to_string())
+    let commit = info
+        .split([',', ' '])
+        .find_map(|part| part.strip_prefix("git-commit-id="));
+    let release = std::env::var("ORT_DYLIB_PATH").ok().and_then(|p| {
+        let name = std::path::Path::new(&p).file_name()?.to_str()?.to_string();
+        let v = name.split_once(".so.")?.1.to_string();
+        v.chars()
+            .all(|c| c.is_ascii_digit() || c == '.')
+            .then_some(v)
+    });
+    match (release, commit) {
+        (Some(r), Some(c)) => format!("{r} ({c})"),
+        (Some(r), None) => r,
+        _ => info.trim().to_string(),
+    }
 }
 
 fn play(
