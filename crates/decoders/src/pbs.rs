@@ -40,7 +40,7 @@ pub enum FailurePolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Select {
-    /// Largest final portfolio weight.
+    /// Largest final portfolio weight (largest mean if the last step fell back to top-b).
     MaxWeight,
     /// Largest mean return (TT's rule).
     MaxMean,
