@@ -119,7 +119,15 @@ impl EpisodeRunner for TaskRunner {
             .env
             .parse()
             .map_err(|e| RunError::new(format!("env {:?}: {e}", spec.env)))?;
-        let mut env = self.factory(id)?.make();
+        // The config's episode length is the time limit (Gymnasium's `max_episode_steps`).
+        let steps = usize::try_from(spec.episode_length).map_err(|_| {
+            RunError::new(format!("episode_length {} too large", spec.episode_length))
+        })?;
+        let mut env = self
+            .factory(id)?
+            .with_max_episode_steps(steps)
+            .map_err(|e| RunError::new(format!("{id}: {e}")))?
+            .make();
         let mut model = self
             .models
             .take(&spec.model, &spec.model_hash)
