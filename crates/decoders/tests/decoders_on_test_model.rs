@@ -271,3 +271,26 @@ fn sampling_keeps_all_and_returns_the_best() {
     }
     assert!(seen.len() >= 2);
 }
+
+/// Calibration: PBS divides the reward/value logits by the heads' temperatures for its moments
+/// (flatter softmax, means pulled towards the bin average); beam search stays TT's raw softmax.
+#[test]
+fn calibration_temperature_reaches_pbs_only() {
+    let hot = heads().with_temperatures(4.0, 4.0).unwrap();
+    let run = |name: &str, params: &str, h: &decoders::ValueHeads| {
+        let mut d = build_decoder(name, table(params)).unwrap();
+        d.plan(&mut model(), h, &[0], &mut PlanRng::seed_from_u64(1))
+            .unwrap()
+            .1
+    };
+    let p = "horizon = 1\nbeam_width = 4\nn_expand = 2";
+    assert_eq!(
+        run("beam", p, &heads()).steps[0].returns,
+        run("beam", p, &hot).steps[0].returns
+    );
+    let cold = run("pbs", p, &heads()).steps[0].returns.clone();
+    let warm = run("pbs", p, &hot).steps[0].returns.clone();
+    assert_ne!(cold, warm);
+    let off = format!("{p}\ncalibrated = false");
+    assert_eq!(run("pbs", &off, &hot).steps[0].returns, cold);
+}
