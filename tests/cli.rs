@@ -120,6 +120,24 @@ fn dry_run_points_at_a_bad_key() {
 }
 
 #[test]
+fn missing_runtime_is_named() {
+    // Without ONNX Runtime's location the error says which variable and where it comes from.
+    let dir = scratch("no-ort");
+    let path = config(&dir, "noort", "");
+    let out = Command::new(env!("CARGO_BIN_EXE_pbs"))
+        .args(["dry-run", path.to_str().unwrap()])
+        .env_remove("ORT_DYLIB_PATH")
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("ORT_DYLIB_PATH is not set"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
 fn dry_run_lists_every_run() {
     // 1 env x 2 decoders x 2 seeds, as the config reference's expansion rule gives.
     let dir = scratch("dry-run");
@@ -256,6 +274,9 @@ fn slurm_script_runs_the_shards() {
     assert!(body.contains("--array=0-2"), "{body}");
     assert!(body.contains(&cfg.display().to_string()), "{body}");
     assert!(body.contains("SLURM_ARRAY_TASK_ID"), "{body}");
+    // Tasks need no environment from the submitting shell.
+    assert!(body.contains("ORT_DYLIB_PATH=/"), "{body}");
+    assert!(body.contains("PBS_GYM_ASSETS=/"), "{body}");
     let zero = pbs(&[
         "slurm",
         cfg.to_str().unwrap(),

@@ -9,6 +9,8 @@ use crate::runner::{ModelChecker, RegistryValidator};
 /// Loads and validates `config` (decoder params by the registry, models against their envs).
 /// Config errors print as `file:line:col: message`.
 pub fn experiment(config: &Path) -> anyhow::Result<Experiment> {
+    // Models are loaded while the config is checked; say what is missing before that.
+    runtime_var("ORT_DYLIB_PATH")?;
     let exp = experiments::load(
         config,
         Validators {
@@ -17,4 +19,16 @@ pub fn experiment(config: &Path) -> anyhow::Result<Experiment> {
         },
     )?;
     Ok(exp)
+}
+
+/// The value of a variable the runtime needs (`.cargo/config.toml`, written by
+/// `scripts/setup.sh`, sets them for `cargo run`; a bare `pbs` needs them exported).
+pub fn runtime_var(name: &str) -> anyhow::Result<String> {
+    match std::env::var(name) {
+        Ok(v) if !v.is_empty() => Ok(v),
+        _ => anyhow::bail!(
+            "{name} is not set: run through `cargo run --release -- ...` (which takes it from \
+             .cargo/config.toml, written by scripts/setup.sh) or export it as set there"
+        ),
+    }
 }

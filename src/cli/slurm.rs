@@ -36,11 +36,16 @@ pub fn run(args: SlurmArgs) -> anyhow::Result<()> {
     let pbs = std::env::current_exe().context("locating the pbs binary")?;
     let config = std::path::absolute(&args.config)
         .with_context(|| format!("resolving {}", args.config.display()))?;
-    let command = vec![
+    // The tasks get the runtime's locations explicitly, whatever environment sbatch passes on.
+    let mut command = vec!["env".to_string()];
+    for var in ["ORT_DYLIB_PATH", locomotion::ASSETS_ENV_VAR] {
+        command.push(format!("{var}={}", super::load::runtime_var(var)?));
+    }
+    command.extend([
         pbs.display().to_string(),
         "run".into(),
         config.display().to_string(),
-    ];
+    ]);
     let mut options = SlurmOptions::for_experiment(&exp, args.shards, command);
     options.partition = args.partition;
     options.time = args.time;
