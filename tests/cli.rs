@@ -218,8 +218,9 @@ fn run_is_deterministic_normalised_and_reported() {
 
 #[test]
 fn shards_merge_into_the_whole_experiment() {
-    // Compared against the experiment's expansion: 2 shards together hold each of the 4 runs
-    // exactly once, and `pbs merge` of the two is idempotent.
+    // Compared against the experiment's expansion and an unsharded run: 2 shards together hold
+    // each of the 4 runs exactly once, `pbs merge` of the two is idempotent, and the merged
+    // records are the unsharded run's.
     let dir = scratch("shards");
     let s0 = config(&dir, "s0", "");
     let s1 = config(&dir, "s1", "");
@@ -252,6 +253,18 @@ fn shards_merge_into_the_whole_experiment() {
     let mut ids: Vec<&str> = all.iter().map(|r| r["run_id"].as_str().unwrap()).collect();
     ids.dedup();
     assert_eq!(ids.len(), 4);
+    // The same episodes as one unsharded run with two at once (so other ONNX Runtime thread
+    // counts on machines with several cores): identical apart from timings.
+    let full = config(&dir, "full", "");
+    let out = pbs(&["run", full.to_str().unwrap(), "--threads", "2"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let strip = |mut r: serde_json::Value| {
+        r.as_object_mut().unwrap().remove("timing");
+        r
+    };
+    for (x, y) in all.into_iter().zip(records(&dir.join("full"))) {
+        assert_eq!(strip(x), strip(y));
+    }
 }
 
 #[test]
