@@ -17,7 +17,7 @@ pub struct RunArgs {
     shard: Option<Shard>,
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
-    threads: Option<usize>,
+    threads: Option<std::num::NonZeroUsize>,
 }
 
 /// Arguments of `pbs dry-run`.
@@ -33,7 +33,7 @@ pub struct DryRunArgs {
 /// Validates the config, then runs every unfinished episode and prints what was done.
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config)?;
-    let threads = args.threads.unwrap_or(exp.threads).max(1);
+    let threads = args.threads.map_or(exp.threads, usize::from);
     let assets = locomotion::assets_dir_from_env()?;
     let runner = TaskRunner::new(assets, intra_threads(threads));
     let summary = experiments::run(

@@ -12,7 +12,7 @@ pub struct SlurmArgs {
     config: PathBuf,
     /// Number of shards (array tasks).
     #[arg(long)]
-    shards: u64,
+    shards: std::num::NonZeroU64,
     /// Where to write the script.
     #[arg(long)]
     script: PathBuf,
@@ -29,9 +29,6 @@ pub struct SlurmArgs {
 
 /// Validates the config (so a bad one fails here, not in every array task) and writes the script.
 pub fn run(args: SlurmArgs) -> anyhow::Result<()> {
-    if args.shards == 0 {
-        anyhow::bail!("--shards must be at least 1");
-    }
     let exp = super::load::experiment(&args.config)?;
     let pbs = std::env::current_exe().context("locating the pbs binary")?;
     let config = std::path::absolute(&args.config)
@@ -46,7 +43,7 @@ pub fn run(args: SlurmArgs) -> anyhow::Result<()> {
         "run".into(),
         config.display().to_string(),
     ]);
-    let mut options = SlurmOptions::for_experiment(&exp, args.shards, command);
+    let mut options = SlurmOptions::for_experiment(&exp, args.shards.get(), command);
     options.partition = args.partition;
     options.time = args.time;
     options.max_parallel = args.max_parallel;
