@@ -336,3 +336,24 @@ fn shipped_configs_are_valid() {
     }
     assert!(checked >= 2, "found {checked} configs");
 }
+
+#[test]
+fn model_that_does_not_fit_its_env_is_refused() {
+    // Compared against Hopper-v5's sizes (K = 11, M = 3) and the test model's (17, 6).
+    let dir = scratch("misfit");
+    let path = config(&dir, "misfit", "");
+    let body = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("HalfCheetah-v5", "Hopper-v5");
+    std::fs::write(&path, body).unwrap();
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(!out.status.success(), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "observation_dim 17",
+        "action_dim 6",
+        "Hopper-v5 has observation_dim 11 and action_dim 3",
+    ] {
+        assert!(err.contains(want), "{want:?} missing: {}", text(&out));
+    }
+}
