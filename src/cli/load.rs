@@ -9,6 +9,9 @@ use crate::runner::{ModelChecker, RegistryValidator};
 /// Loads and validates `config` (decoder params by the registry, models against their envs).
 /// Config errors print as `file:line:col: message`.
 pub fn experiment(config: &Path) -> anyhow::Result<Experiment> {
+    if !config.is_file() {
+        anyhow::bail!("{}: no such experiment file", config.display());
+    }
     // Models are loaded while the config is checked; say what is missing before that.
     runtime_var("ORT_DYLIB_PATH")?;
     let exp = experiments::load(
