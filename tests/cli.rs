@@ -158,6 +158,15 @@ fn run_is_deterministic_normalised_and_reported() {
         let out = pbs(&["run", cfg.to_str().unwrap()]);
         assert!(out.status.success(), "{}", text(&out));
     }
+    // A rerun resumes: every run is already recorded, none is played again.
+    let again = pbs(&["run", a.to_str().unwrap()]);
+    assert!(again.status.success(), "{}", text(&again));
+    let said = String::from_utf8_lossy(&again.stdout);
+    assert!(
+        said.contains("4 already done, 0 completed now"),
+        "{}",
+        text(&again)
+    );
     let (ra, rb) = (records(&dir.join("a")), records(&dir.join("b")));
     assert_eq!(ra.len(), 4);
     let family = locomotion::EnvFamily::HalfCheetah;
