@@ -34,9 +34,11 @@ pub struct OnnxOptions {
     /// Threads ONNX Runtime may use inside one operator. 2 was ~2x faster than 1 on an idle
     /// 2-core machine; with several processes per machine, 1 each can be better.
     pub intra_threads: usize,
-    /// Whether idle intra-op threads spin waiting for work (ONNX Runtime's default). Spinning
-    /// lowers latency on an idle machine and wastes cores on a shared one; turn it off when
-    /// several processes share the CPUs.
+    /// Whether idle intra-op threads spin waiting for work (ONNX Runtime's own default is on).
+    /// Off by default: a planning step alternates between the prefill and decode sessions, whose
+    /// spinning pools then compete for the cores; on the shared 2-core machine back-to-back
+    /// bench runs gave 2.0-2.4 s per planning step with spinning off against 4.3-8.6 s on
+    /// (`docs/model-performance.md`). Turn it on for latency on an otherwise idle machine.
     pub intra_spinning: bool,
     /// How cache re-fills after a crop are computed.
     pub refill: RefillStrategy,
@@ -50,7 +52,7 @@ impl Default for OnnxOptions {
     fn default() -> Self {
         Self {
             intra_threads: 2,
-            intra_spinning: true,
+            intra_spinning: false,
             refill: RefillStrategy::default(),
             deduplicate: true,
             verify_checksums: true,
