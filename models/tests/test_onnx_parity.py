@@ -9,7 +9,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from tt.export import sha256_file
+from tt.export import cache_input_names, decode_step, sha256_file
 
 TOL = 1e-4
 
@@ -50,11 +50,9 @@ def test_decode_from_empty_cache_matches_pytorch(exported, small_model, batch, c
     ck = np.zeros((c.n_layer, batch, c.n_head, capacity, hd), np.float32)
     cv = np.zeros_like(ck)
     for p in range(c.block_size):
-        logits, ck, cv = decode.run(
-            None,
-            {"token": tokens[:, p : p + 1], "position": np.array([p]), "cache_keys": ck, "cache_values": cv},
-        )
+        logits, nk, nv = decode_step(decode, tokens[:, p : p + 1], p, ck, cv)
         assert logits.shape == (batch, c.vocab_size + 1)
+        assert nk.shape == nv.shape == (c.n_layer, batch, c.n_head, 1, hd)
         np.testing.assert_allclose(logits, ref[:, p], atol=TOL, rtol=0, err_msg=f"position {p}")
     # the filled cache equals the prefill keys/values; untouched slots stay as given
     _, keys, values = session(exported / "prefill.onnx").run(None, {"tokens": tokens})
@@ -77,9 +75,7 @@ def test_decode_after_prefill_ignores_slots_above_position(exported, small_model
     ck[:, :, :, :20], cv[:, :, :, :20] = keys, values
     decode = session(exported / "decode.onnx")
     for p in range(20, 40):
-        logits, ck, cv = decode.run(
-            None, {"token": tokens[:, p : p + 1], "position": np.array([p]), "cache_keys": ck, "cache_values": cv}
-        )
+        logits, _, _ = decode_step(decode, tokens[:, p : p + 1], p, ck, cv)
         np.testing.assert_allclose(logits, ref[:, p], atol=TOL, rtol=0)
 
 
@@ -87,7 +83,7 @@ def test_model_json_matches_graphs(exported, small_model):
     model, edges = small_model
     meta = json.loads((exported / "model.json").read_text())
     c = model.cfg
-    assert meta["format_version"] == 1
+    assert meta["format_version"] == 2
     assert (meta["observation_dim"], meta["action_dim"], meta["vocab_size"]) == (3, 2, 10)
     assert meta["transition_dim"] == 7 and meta["block_size"] == 69
     assert (meta["n_layer"], meta["n_head"], meta["n_embd"]) == (c.n_layer, c.n_head, c.n_embd)
@@ -124,3 +120,63 @@ def test_reference_logits_rejects_bad_windows(exported, tmp_path, windows, capsy
     rc = main(["--model", str(exported), "--input", str(tmp_path / "in.json"), "--output", str(tmp_path / "out.json")])
     assert rc == 2 and "bad input" in capsys.readouterr().err
     assert not (tmp_path / "out.json").exists()
+
+
+def test_decode_graph_reads_per_layer_caches_and_returns_one_slot(exported, small_model):
+    """The version-2 signature: read-only per-layer caches in, only the new slot out."""
+    c = small_model[0].cfg
+    decode = session(exported / "decode.onnx")
+    assert [i.name for i in decode.get_inputs()] == ["token", "position", *cache_input_names(c.n_layer)]
+    assert [o.name for o in decode.get_outputs()] == ["logits", "new_keys", "new_values"]
+
+
+def test_decode_has_no_op_copying_the_cache(exported, small_model, tmp_path):
+    """ONNX Runtime's profiler: no op of a decode step outputs a tensor as large as a layer's cache.
+
+    Compared against the cache size itself: an op that copied (scattered into, split, concatenated)
+    a cache would have an output of at least B*H*C*hd elements.
+    """
+    c = small_model[0].cfg
+    hd = c.n_embd // c.n_head
+    b, cap = 8, 64
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.enable_profiling = True
+    opts.profile_file_prefix = str(tmp_path / "decode")
+    sess = ort.InferenceSession(str(exported / "decode.onnx"), opts, providers=["CPUExecutionProvider"])
+    ck = np.zeros((c.n_layer, b, c.n_head, cap, hd), np.float32)
+    cv = np.zeros_like(ck)
+    tokens = np.zeros((b, 1), np.int64)
+    for p in range(3):
+        decode_step(sess, tokens, p, ck, cv)
+    events = json.loads(open(sess.end_profiling()).read())
+    nodes = [e for e in events if e.get("cat") == "Node" and "output_type_shape" in e.get("args", {})]
+    assert nodes, "the profiler recorded no node events"
+    cache_elems = b * c.n_head * cap * hd
+    for e in nodes:
+        for out in e["args"]["output_type_shape"]:
+            for shape in out.values():
+                assert int(np.prod(shape)) < cache_elems, (e["name"], e["args"]["op_name"], shape)
+
+
+def test_reexport_cli_keeps_metadata(exported, tmp_path):
+    """`python -m tt.export --model DIR` rewrites the graphs and keeps model.json's other fields."""
+    import shutil
+
+    model_dir = tmp_path / "m"
+    shutil.copytree(exported, model_dir)
+    meta = json.loads((model_dir / "model.json").read_text())
+    meta["format_version"] = 1
+    meta["temperature"] = {"reward": 0.5, "value": 2.0}
+    meta["calibration"] = {"note": "kept"}
+    (model_dir / "model.json").write_text(json.dumps(meta))
+    (model_dir / "decode.onnx").write_bytes(b"old")
+    r = run_cli("tt.export", "--model", str(model_dir))
+    assert r.returncode == 0, r.stderr
+    new = json.loads((model_dir / "model.json").read_text())
+    assert new["format_version"] == 2
+    assert new["temperature"] == {"reward": 0.5, "value": 2.0} and new["calibration"] == {"note": "kept"}
+    assert new["bin_edges"] == meta["bin_edges"]
+    for g in ("prefill", "decode"):
+        assert new["graphs"][g]["sha256"] == sha256_file(model_dir / f"{g}.onnx")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]  # the scratch directory is gone

@@ -57,8 +57,8 @@ def onnx_ms(model_dir: str, batch: int, window: int, threads: int, reps: int) ->
     dec = ort.InferenceSession(str(Path(model_dir) / "decode.onnx"), opts, providers=["CPUExecutionProvider"])
     tokens = np.random.default_rng(0).integers(0, meta["vocab_size"], (batch, window))
     hd = meta["n_embd"] // meta["n_head"]
-    ck = np.zeros((meta["n_layer"], batch, meta["n_head"], meta["block_size"], hd), np.float32)
-    cv = ck.copy()
+    shape = (batch, meta["n_head"], meta["block_size"], hd)
+    caches = {i.name: np.zeros(shape, np.float32) for i in dec.get_inputs() if i.name.startswith("cache_")}
 
     def timed(f, n):
         f()
@@ -68,7 +68,7 @@ def onnx_ms(model_dir: str, batch: int, window: int, threads: int, reps: int) ->
         return (time.perf_counter() - start) / n * 1e3
 
     prefill = timed(lambda: pre.run(None, {"tokens": tokens}), reps)
-    feed = {"token": tokens[:, :1], "position": np.array([window]), "cache_keys": ck, "cache_values": cv}
+    feed = {"token": tokens[:, :1], "position": np.array([window]), **caches}
     decode = timed(lambda: dec.run(None, feed), 4 * reps)
     return prefill, decode
 

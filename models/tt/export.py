@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from torch import nn
 
 from .model import GPT
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 OPSET = 20
 PARITY_TOL = 1e-4
 
@@ -42,9 +43,15 @@ class DecodeGraph(nn.Module):
         super().__init__()
         self.model = model
 
-    # each cache argument spelled out: the exporter rejects *args with dynamic shapes
-    def forward(self, token, position, cache_keys, cache_values):
+    # lists, not *args: the exporter rejects *args with dynamic shapes; it flattens lists into
+    # one graph input per layer
+    def forward(self, token, position, cache_keys: list, cache_values: list):
         return self.model.decode(token, position, cache_keys, cache_values)
+
+
+def cache_input_names(n_layer: int) -> list[str]:
+    """Decode inputs holding the cache, in graph order: every layer's keys, then its values."""
+    return [f"cache_keys_{i}" for i in range(n_layer)] + [f"cache_values_{i}" for i in range(n_layer)]
 
 
 def sha256_file(path: Path) -> str:
@@ -56,8 +63,9 @@ def sha256_file(path: Path) -> str:
 
 
 def _cache_shape(model: GPT, batch: int, capacity: int):
+    """Shape of one layer's key (or value) cache, [B, H, C, hd]."""
     c = model.cfg
-    return (c.n_layer, batch, c.n_head, capacity, c.n_embd // c.n_head)
+    return (batch, c.n_head, capacity, c.n_embd // c.n_head)
 
 
 def export_graphs(model: GPT, out_dir: Path) -> None:
@@ -84,19 +92,20 @@ def export_graphs(model: GPT, out_dir: Path) -> None:
             verbose=False,
         )
         prog.save(str(out_dir / "prefill.onnx"))
-        ck = torch.zeros(_cache_shape(model, 2, c.block_size))
+        ck = [torch.zeros(_cache_shape(model, 2, c.block_size)) for _ in range(c.n_layer)]
+        per_layer = [{0: batch, 2: cap}] * c.n_layer
         prog = torch.onnx.export(
             DecodeGraph(model),
-            (tokens[:, :1], torch.tensor([3], dtype=torch.int64), ck, ck.clone()),
+            (tokens[:, :1], torch.tensor([3], dtype=torch.int64), ck, [x.clone() for x in ck]),
             dynamo=True,
             opset_version=OPSET,
-            input_names=["token", "position", "cache_keys", "cache_values"],
-            output_names=["logits", "cache_keys_out", "cache_values_out"],
+            input_names=["token", "position", *cache_input_names(c.n_layer)],
+            output_names=["logits", "new_keys", "new_values"],
             dynamic_shapes={
                 "token": {0: batch},
                 "position": None,
-                "cache_keys": {1: batch, 3: cap},
-                "cache_values": {1: batch, 3: cap},
+                "cache_keys": per_layer,
+                "cache_values": per_layer,
             },
             verbose=False,
         )
@@ -110,6 +119,20 @@ def _session(path: Path):
     opts.intra_op_num_threads = 1
     opts.log_severity_level = 3
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def decode_step(session, token: np.ndarray, position: int, ck: np.ndarray, cv: np.ndarray):
+    """Runs decode.onnx on stacked caches [L, B, H, C, hd] and writes the new slot into them.
+
+    The host-side half of the decode contract: returns (logits, new_keys, new_values).
+    """
+    n_layer = ck.shape[0]
+    feed = {"token": token, "position": np.array([position], dtype=np.int64)}
+    feed.update(zip(cache_input_names(n_layer), [*ck, *cv]))
+    logits, nk, nv = session.run(None, feed)
+    ck[:, :, :, position : position + 1] = nk
+    cv[:, :, :, position : position + 1] = nv
+    return logits, nk, nv
 
 
 def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_TOL) -> float:
@@ -132,20 +155,14 @@ def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_
 
     decode = _session(out_dir / "decode.onnx")
     cap = t + 3  # capacity above the window, with junk in the unused slots
-    ck = np.random.default_rng(seed).standard_normal(_cache_shape(model, b, cap)).astype(np.float32)
+    shape = (c.n_layer, *_cache_shape(model, b, cap))
+    ck = np.random.default_rng(seed).standard_normal(shape).astype(np.float32)
     cv = ck[::-1].copy()
     for p in range(t):
-        out, ck, cv = decode.run(
-            None,
-            {
-                "token": tokens[:, p : p + 1].numpy(),
-                "position": np.array([p], dtype=np.int64),
-                "cache_keys": ck,
-                "cache_values": cv,
-            },
-        )
+        out, nk, nv = decode_step(decode, tokens[:, p : p + 1].numpy(), p, ck, cv)
         worst = max(worst, float(np.abs(out - ref[:, p]).max()))
     worst = max(worst, float(np.abs(ck[:, :, :, :t] - keys).max()))
+    worst = max(worst, float(np.abs(cv[:, :, :, :t] - values).max()))
     if not worst <= tol:
         raise ExportError(f"ONNX logits differ from PyTorch by {worst:.3g} (> {tol})")
     log.info("ONNX parity: max |diff| = %.3g", worst)
@@ -228,3 +245,72 @@ def load_state(path: Path | str) -> GPT:
     model = GPT(GPTConfig(**blob["config"]))
     model.load_state_dict(blob["state_dict"], strict=True)
     return model.eval()
+
+
+def reexport(model_dir: Path | str) -> dict:
+    """Re-exports `model_dir`'s graphs from its state.pt in the current format.
+
+    Keeps every field of the existing model.json (bin edges, temperatures, dataset, training,
+    and anything a later pass added); only the format version, the graphs' hashes and the parity
+    figure change. The new graphs are built and checked in a scratch directory first, so a
+    failed re-export leaves the old model untouched.
+    """
+    import shutil
+    import tempfile
+
+    model_dir = Path(model_dir)
+    meta_path = model_dir / "model.json"
+    if not meta_path.exists():
+        raise ExportError(f"{meta_path} does not exist: nothing to re-export")
+    old = json.loads(meta_path.read_text())
+    model = load_state(model_dir / "state.pt")
+    c = model.cfg
+    for key, have in [
+        ("vocab_size", c.vocab_size),
+        ("observation_dim", c.observation_dim),
+        ("action_dim", c.action_dim),
+        ("block_size", c.block_size),
+        ("n_layer", c.n_layer),
+        ("n_head", c.n_head),
+        ("n_embd", c.n_embd),
+    ]:
+        if old.get(key) != have:
+            raise ExportError(f"{model_dir}: model.json {key} = {old.get(key)} but state.pt has {have}")
+    with tempfile.TemporaryDirectory(dir=model_dir.parent, prefix=f".{model_dir.name}-export-") as tmp:
+        tmp = Path(tmp)
+        meta = export_model(
+            model,
+            tmp,
+            np.asarray(old["bin_edges"]),
+            name=old["name"],
+            env=old.get("env"),
+            discount=old.get("discount", 0.99),
+            temperature=old.get("temperature"),
+            dataset=old.get("dataset"),
+            training=old.get("training"),
+        )
+        meta = {**old, **meta}
+        for g in ("prefill", "decode"):
+            shutil.copyfile(tmp / f"{g}.onnx", model_dir / f"{g}.onnx")
+    meta_path.write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
+
+
+def main(argv=None) -> int:
+    """`python -m tt.export --model DIR`: re-export DIR from DIR/state.pt in the current format."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--model", type=Path, required=True, help="exported model directory with state.pt")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    meta = reexport(args.model)
+    print(
+        f"{args.model}: format_version {meta['format_version']}, "
+        f"ONNX parity max |diff| {meta['training']['onnx_max_abs_diff']:.3g}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -4,7 +4,8 @@ Two forward paths share the weights:
   * `forward` is TT's own full-window pass (pad to whole transitions, per-dimension head), used
     for training and as the reference the exported graphs are checked against;
   * `prefill` / `decode` are the cached path the ONNX export traces: the prefill returns every
-    layer's keys and values, the decode step writes one token into a fixed-capacity cache.
+    layer's keys and values, the decode step reads a fixed-capacity cache and returns only the
+    new token's keys and values.
 """
 
 from __future__ import annotations
@@ -98,8 +99,8 @@ class CausalSelfAttention(nn.Module):
         x: [B, 1, E]; past_allowed: [C] bool (cache slots below `position` it may attend to);
         self_allowed: [1] bool (false at value positions); cache_k/v: [B, H, C, hd].
         The token's own key/value enter the softmax as one extra column, so the cache is only
-        read here and written once per step, for all layers, by the caller (memory traffic is
-        what a decode step costs). Returns (y [B, 1, E], k, v [B, H, 1, hd]).
+        read here; the caller writes the new slot into its own buffers (memory traffic is what a
+        decode step costs). Returns (y [B, 1, E], k, v [B, H, 1, hd]).
         """
         b, _, c = x.shape
         k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
@@ -228,9 +229,14 @@ class GPT(nn.Module):
         return logits, torch.stack(keys), torch.stack(values)
 
     def decode(self, token, position, cache_keys, cache_values):
-        """One token per row at window position `position` ([1] int64) against the cache."""
+        """One token per row at window position `position` ([1] int64) against the cache.
+
+        cache_keys / cache_values: one [B, H, C, hd] tensor per layer, only read. Returns the
+        logits [B, V+1] and the new token's keys and values [L, B, H, 1, hd]; the caller writes
+        them into its cache at slot `position`, so no step ever copies a whole cache.
+        """
         d = self.transition_dim
-        cap = cache_keys.shape[3]
+        cap = cache_keys[0].shape[2]
         x = self.tok_emb(self.offset_tokens(token, position)) + self.pos_emb[:, position, :]
         slots = torch.arange(cap, device=token.device)
         past_allowed = (slots < position) & (slots % d != d - 1)
@@ -240,12 +246,7 @@ class GPT(nn.Module):
             x, k, v = block.step(x, past_allowed, self_allowed, cache_keys[i], cache_values[i])
             new_k.append(k)
             new_v.append(v)
-        # one write of slot `position` for every layer: [L, B, H, 1, hd] scattered along axis 3
-        new_k, new_v = torch.stack(new_k), torch.stack(new_v)
-        index = position.view(1, 1, 1, 1, 1).expand_as(new_k)
-        cache_keys = torch.scatter(cache_keys, 3, index, new_k)
-        cache_values = torch.scatter(cache_values, 3, index, new_v)
         x = self.ln_f(x)  # [B, 1, E]
         w = self.head.weight[position % d]  # [1, V+1, E]
         logits = torch.einsum("be,ve->bv", x[:, 0, :], w[0])
-        return logits, cache_keys, cache_values
+        return logits, torch.stack(new_k), torch.stack(new_v)

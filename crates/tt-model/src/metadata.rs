@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The format version this crate reads; a different one is rejected rather than guessed at.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// One graph file named by the metadata, with the checksum the exporter recorded.
 #[derive(Debug, Clone, Deserialize, PartialEq, Eq)]
@@ -123,10 +123,19 @@ impl ModelMetadata {
     fn check(&self, path: &Path) -> Result<(), ModelError> {
         let bad = |field: &str, why: String| load_err(path, format!("field `{field}`: {why}"));
         if self.format_version != FORMAT_VERSION {
+            let dir = path.parent().unwrap_or(path).display();
+            let hint = if self.format_version < FORMAT_VERSION {
+                format!(
+                    " (an older export: re-export it with \
+                     `PYTHONPATH=models python -m tt.export --model {dir}`)"
+                )
+            } else {
+                String::new()
+            };
             return Err(bad(
                 "format_version",
                 format!(
-                    "is {}, this build reads {FORMAT_VERSION}",
+                    "is {}, this build reads {FORMAT_VERSION}{hint}",
                     self.format_version
                 ),
             ));

@@ -62,6 +62,21 @@ fn corrupt_graph_is_caught_by_checksum_and_by_the_runtime() {
 }
 
 #[test]
+fn version_one_model_is_refused_with_the_re_export_command() {
+    // Version 1 graphs copied the whole cache per step; the loader must not guess at them.
+    let dir = copy_model("version1");
+    edit_json(&dir, |v| v["format_version"] = 1.into());
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(path.ends_with("model.json"), "{path}: {reason}");
+    assert!(
+        reason.contains("format_version")
+            && reason.contains("python -m tt.export --model")
+            && reason.contains(&dir.display().to_string()),
+        "{reason}"
+    );
+}
+
+#[test]
 fn metadata_that_disagrees_with_the_graph() {
     // Heads: 32 is divisible by 4 as well, so only the graph can tell.
     let dir = copy_model("heads");

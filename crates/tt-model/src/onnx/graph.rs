@@ -10,7 +10,7 @@ use std::path::Path;
 /// One expected input or output: name, element type, and per-axis expected size (`None` for a
 /// dynamic axis such as the batch).
 pub(crate) struct Port {
-    pub name: &'static str,
+    pub name: String,
     pub ty: TensorElementType,
     pub dims: Vec<Option<i64>>,
 }
@@ -32,24 +32,34 @@ pub(crate) fn prefill_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
     )
 }
 
-/// The decode graph's expected signature.
+/// The decode graph's expected signature: per-layer caches `[B, H, C, hd]` in, the new slot
+/// `[L, B, H, 1, hd]` out.
 pub(crate) fn decode_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
-    let kv = kv_dims(m, None);
+    let layer = vec![None, Some(m.n_head as i64), None, Some(m.head_dim() as i64)];
+    let slot = kv_dims(m, Some(1));
+    let mut inputs = vec![
+        port("token", TensorElementType::Int64, vec![None, Some(1)]),
+        port("position", TensorElementType::Int64, vec![Some(1)]),
+    ];
+    for kind in ["cache_keys", "cache_values"] {
+        for l in 0..m.n_layer {
+            inputs.push(port(
+                format!("{kind}_{l}"),
+                TensorElementType::Float32,
+                layer.clone(),
+            ));
+        }
+    }
     (
-        vec![
-            port("token", TensorElementType::Int64, vec![None, Some(1)]),
-            port("position", TensorElementType::Int64, vec![Some(1)]),
-            port("cache_keys", TensorElementType::Float32, kv.clone()),
-            port("cache_values", TensorElementType::Float32, kv.clone()),
-        ],
+        inputs,
         vec![
             port(
                 "logits",
                 TensorElementType::Float32,
                 vec![None, Some(m.vocab_size as i64 + 1)],
             ),
-            port("cache_keys_out", TensorElementType::Float32, kv.clone()),
-            port("cache_values_out", TensorElementType::Float32, kv),
+            port("new_keys", TensorElementType::Float32, slot.clone()),
+            port("new_values", TensorElementType::Float32, slot),
         ],
     )
 }
@@ -64,8 +74,12 @@ fn kv_dims(m: &ModelMetadata, t: Option<i64>) -> Vec<Option<i64>> {
     ]
 }
 
-fn port(name: &'static str, ty: TensorElementType, dims: Vec<Option<i64>>) -> Port {
-    Port { name, ty, dims }
+fn port(name: impl Into<String>, ty: TensorElementType, dims: Vec<Option<i64>>) -> Port {
+    Port {
+        name: name.into(),
+        ty,
+        dims,
+    }
 }
 
 /// Compares a session's declared inputs and outputs with the expected ports. Extra outputs are
@@ -83,7 +97,7 @@ pub(crate) fn check_signature(
             path,
             format!(
                 "graph has inputs {names:?}, expected {:?}",
-                inputs.iter().map(|p| p.name).collect::<Vec<_>>()
+                inputs.iter().map(|p| p.name.as_str()).collect::<Vec<_>>()
             ),
         ));
     }

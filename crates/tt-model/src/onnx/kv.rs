@@ -1,7 +1,9 @@
-//! The fixed-capacity KV cache buffers `[L, S, H, C, hd]` and the host-side copies between them.
+//! The fixed-capacity KV cache: one key and one value buffer `[S, H, C, hd]` per layer, owned by
+//! the host and lent to the decode graph read-only.
 //!
-//! A slot is one distinct beam state; several rows of the batch may share a slot. Only slots
-//! `0..filled` of each head are ever copied, since the graph ignores the rest.
+//! A slot is one distinct beam state; several rows of the batch may share a slot. Only positions
+//! `0..filled` of each head are ever copied, since the graph ignores the rest; a decode step
+//! writes its one new position into these buffers in place.
 
 use crate::ModelError;
 use ort::value::{DynValue, Tensor};
@@ -14,10 +16,10 @@ pub(crate) struct KvDims {
     pub head_dim: usize,
 }
 
-/// A key and a value buffer of `slots` beams and `capacity` positions, `filled` of them valid.
+/// Per-layer key and value buffers of `slots` beams and `capacity` positions, `filled` valid.
 pub(crate) struct KvCache {
-    pub keys: DynValue,
-    pub values: DynValue,
+    pub keys: Vec<DynValue>,
+    pub values: Vec<DynValue>,
     pub slots: usize,
     pub capacity: usize,
     pub filled: usize,
@@ -35,7 +37,6 @@ fn data(v: &DynValue) -> Result<&[f32], ModelError> {
 
 fn value(d: KvDims, slots: usize, capacity: usize, buf: Vec<f32>) -> Result<DynValue, ModelError> {
     let shape = vec![
-        d.layers as i64,
         slots as i64,
         d.heads as i64,
         capacity as i64,
@@ -46,30 +47,36 @@ fn value(d: KvDims, slots: usize, capacity: usize, buf: Vec<f32>) -> Result<DynV
         .map_err(|e| runtime("creating a KV cache tensor", e))
 }
 
-/// Copies `src` laid out `[L, src_slots, H, src_cap, hd]` (first `filled` positions valid) into
-/// a new `[L, pick.len(), H, dst_cap, hd]` buffer whose slot `i` is source slot `pick[i]`.
+/// Copies one layer of `src` laid out `[src_slots, H, src_cap, hd]` (first `filled` positions
+/// valid) into a new `[pick.len(), H, dst_cap, hd]` buffer whose slot `i` is source slot `pick[i]`.
 fn gather_buf(
     d: KvDims,
     src: &[f32],
-    src_slots: usize,
     src_cap: usize,
     pick: &[usize],
     dst_cap: usize,
     filled: usize,
 ) -> Vec<f32> {
     let hd = d.head_dim;
-    let mut out = vec![0.0f32; d.layers * pick.len() * d.heads * dst_cap * hd];
+    let mut out = vec![0.0f32; pick.len() * d.heads * dst_cap * hd];
     let run = filled * hd;
-    for l in 0..d.layers {
-        for (i, &s) in pick.iter().enumerate() {
-            for h in 0..d.heads {
-                let from = ((l * src_slots + s) * d.heads + h) * src_cap * hd;
-                let to = ((l * pick.len() + i) * d.heads + h) * dst_cap * hd;
-                out[to..to + run].copy_from_slice(&src[from..from + run]);
-            }
+    for (i, &s) in pick.iter().enumerate() {
+        for h in 0..d.heads {
+            let from = (s * d.heads + h) * src_cap * hd;
+            let to = (i * d.heads + h) * dst_cap * hd;
+            out[to..to + run].copy_from_slice(&src[from..from + run]);
         }
     }
     out
+}
+
+/// Writes `new` (`[S, H, 1, hd]`, one layer's new slot) into `dst` (`[S, H, cap, hd]`) at `position`.
+fn write_slot(d: KvDims, dst: &mut [f32], cap: usize, position: usize, new: &[f32]) {
+    let hd = d.head_dim;
+    for (row, chunk) in new.chunks_exact(hd).enumerate() {
+        let to = (row * cap + position) * hd;
+        dst[to..to + hd].copy_from_slice(chunk);
+    }
 }
 
 impl KvCache {
@@ -83,11 +90,23 @@ impl KvCache {
         capacity: usize,
     ) -> Result<Self, ModelError> {
         let pick: Vec<usize> = (0..slots).collect();
-        let k = gather_buf(d, data(keys)?, slots, filled, &pick, capacity, filled);
-        let v = gather_buf(d, data(values)?, slots, filled, &pick, capacity, filled);
+        let layer = slots * d.heads * filled * d.head_dim;
+        let split = |all: &[f32]| -> Result<Vec<DynValue>, ModelError> {
+            all.chunks_exact(layer.max(1))
+                .take(d.layers)
+                .map(|src| {
+                    value(
+                        d,
+                        slots,
+                        capacity,
+                        gather_buf(d, src, filled, &pick, capacity, filled),
+                    )
+                })
+                .collect()
+        };
         Ok(Self {
-            keys: value(d, slots, capacity, k)?,
-            values: value(d, slots, capacity, v)?,
+            keys: split(data(keys)?)?,
+            values: split(data(values)?)?,
             slots,
             capacity,
             filled,
@@ -96,31 +115,52 @@ impl KvCache {
 
     /// A new cache whose slot `i` is this cache's slot `pick[i]` (duplicates allowed).
     pub fn gather(&self, d: KvDims, pick: &[usize]) -> Result<Self, ModelError> {
-        let k = gather_buf(
-            d,
-            data(&self.keys)?,
-            self.slots,
-            self.capacity,
-            pick,
-            self.capacity,
-            self.filled,
-        );
-        let v = gather_buf(
-            d,
-            data(&self.values)?,
-            self.slots,
-            self.capacity,
-            pick,
-            self.capacity,
-            self.filled,
-        );
+        let regather = |layers: &[DynValue]| -> Result<Vec<DynValue>, ModelError> {
+            layers
+                .iter()
+                .map(|v| {
+                    let buf =
+                        gather_buf(d, data(v)?, self.capacity, pick, self.capacity, self.filled);
+                    value(d, pick.len(), self.capacity, buf)
+                })
+                .collect()
+        };
         Ok(Self {
-            keys: value(d, pick.len(), self.capacity, k)?,
-            values: value(d, pick.len(), self.capacity, v)?,
+            keys: regather(&self.keys)?,
+            values: regather(&self.values)?,
             slots: pick.len(),
             capacity: self.capacity,
             filled: self.filled,
         })
+    }
+
+    /// Writes a decode step's new keys and values (`[L, S, H, 1, hd]` each) at position
+    /// `filled` of every layer, in place, and advances `filled`.
+    pub fn push(
+        &mut self,
+        d: KvDims,
+        new_keys: &DynValue,
+        new_values: &DynValue,
+    ) -> Result<(), ModelError> {
+        let position = self.filled;
+        if position >= self.capacity {
+            return Err(ModelError::InvalidCall(format!(
+                "cache position {position} is beyond its capacity {}",
+                self.capacity
+            )));
+        }
+        let layer = self.slots * d.heads * d.head_dim;
+        for (bufs, new) in [(&mut self.keys, new_keys), (&mut self.values, new_values)] {
+            let new = data(new)?;
+            for (buf, src) in bufs.iter_mut().zip(new.chunks_exact(layer)) {
+                let (_, dst) = buf
+                    .try_extract_tensor_mut::<f32>()
+                    .map_err(|e| runtime("writing the KV cache", e))?;
+                write_slot(d, dst, self.capacity, position, src);
+            }
+        }
+        self.filled += 1;
+        Ok(())
     }
 }
 
@@ -137,24 +177,47 @@ mod tests {
             head_dim: 2,
         };
         let (slots, cap, filled) = (3, 4, 3);
-        let n = d.layers * slots * d.heads * cap * d.head_dim;
+        let n = slots * d.heads * cap * d.head_dim;
         let src: Vec<f32> = (0..n).map(|i| i as f32).collect();
         let pick = [2, 0, 2];
-        let out = gather_buf(d, &src, slots, cap, &pick, 5, filled);
-        for l in 0..2 {
-            for (i, &s) in pick.iter().enumerate() {
-                for h in 0..3 {
-                    for p in 0..5 {
-                        for e in 0..2 {
-                            let got = out[(((l * 3 + i) * 3 + h) * 5 + p) * 2 + e];
-                            let want = if p < filled {
-                                src[(((l * slots + s) * 3 + h) * cap + p) * 2 + e]
-                            } else {
-                                0.0
-                            };
-                            assert_eq!(got, want);
-                        }
+        let out = gather_buf(d, &src, cap, &pick, 5, filled);
+        for (i, &s) in pick.iter().enumerate() {
+            for h in 0..3 {
+                for p in 0..5 {
+                    for e in 0..2 {
+                        let got = out[((i * 3 + h) * 5 + p) * 2 + e];
+                        let want = if p < filled {
+                            src[((s * 3 + h) * cap + p) * 2 + e]
+                        } else {
+                            0.0
+                        };
+                        assert_eq!(got, want);
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn write_slot_fills_one_position_of_every_row() {
+        // Compared against index arithmetic written out directly.
+        let d = KvDims {
+            layers: 1,
+            heads: 2,
+            head_dim: 3,
+        };
+        let (slots, cap, position) = (2, 4, 2);
+        let mut dst = vec![-1.0f32; slots * d.heads * cap * d.head_dim];
+        let new: Vec<f32> = (0..slots * d.heads * d.head_dim)
+            .map(|i| i as f32)
+            .collect();
+        write_slot(d, &mut dst, cap, position, &new);
+        for r in 0..slots * d.heads {
+            for p in 0..cap {
+                for e in 0..3 {
+                    let got = dst[(r * cap + p) * 3 + e];
+                    let want = if p == position { new[r * 3 + e] } else { -1.0 };
+                    assert_eq!(got, want);
                 }
             }
         }

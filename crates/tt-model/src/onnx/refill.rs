@@ -19,7 +19,7 @@ pub enum RefillStrategy {
     /// [`SharedPrefix`](Self::SharedPrefix) when the cost model says it is cheaper, else
     /// [`Plain`](Self::Plain). The cost model compares one cached row-step with one row-token
     /// of a forward pass; cached steps are less efficient per token (small matrix products,
-    /// and the graph copies the whole cache), by a factor that depends on the graph and the
+    /// and every step reads the whole cache), by a factor that depends on the graph and the
     /// machine, so it is measured: once both kinds of run have been timed, their measured
     /// per-row costs replace `decode_cost`.
     Auto {

@@ -3,8 +3,9 @@
 use super::kv::{runtime, KvCache, KvDims};
 use crate::{ModelError, ModelTimings, Token};
 use ndarray::Array2;
-use ort::session::Session;
+use ort::session::{Session, SessionInputValue};
 use ort::value::{DynValue, Tensor};
+use std::borrow::Cow;
 use std::time::Instant;
 
 fn shape_of(v: &DynValue, what: &str) -> Result<Vec<i64>, ModelError> {
@@ -92,13 +93,14 @@ pub(crate) fn prefill(
 }
 
 /// One cached step: `tokens[i]` at window position `cache.filled` for slot `i`. Returns the
-/// logits `[S, V+1]` and the cache with that position written (the graph's outputs, no copy).
+/// logits `[S, V+1]`; the graph reads the cache buffers in place and only the new position is
+/// written back into them.
 pub(crate) fn decode(
     session: &mut Session,
     timings: &mut ModelTimings,
     dims: KvDims,
     vocab: usize,
-    cache: KvCache,
+    mut cache: KvCache,
     tokens: &[Token],
 ) -> Result<(Array2<f32>, KvCache), ModelError> {
     let s = tokens.len();
@@ -117,23 +119,25 @@ pub(crate) fn decode(
     .map_err(|e| runtime("creating the decode input", e))?;
     let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
         .map_err(|e| runtime("creating the decode position", e))?;
+    let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
+        Vec::with_capacity(2 + 2 * dims.layers);
+    inputs.push(("token".into(), tok.into()));
+    inputs.push(("position".into(), pos.into()));
+    for (kind, bufs) in [("cache_keys", &cache.keys), ("cache_values", &cache.values)] {
+        for (l, buf) in bufs.iter().enumerate() {
+            inputs.push((format!("{kind}_{l}").into(), buf.into()));
+        }
+    }
     let started = Instant::now();
-    let mut out = session
-        .run(ort::inputs![
-            "token" => tok,
-            "position" => pos,
-            "cache_keys" => &cache.keys,
-            "cache_values" => &cache.values,
-        ])
-        .map_err(|e| runtime("decode", e))?;
+    let mut out = session.run(inputs).map_err(|e| runtime("decode", e))?;
     let spent = started.elapsed();
     timings.runtime += spent;
     timings.decode_time += spent;
     timings.decode_runs += 1;
     timings.decode_rows += s as u64;
     let logits_v = take(&mut out, "logits")?;
-    let keys = take(&mut out, "cache_keys_out")?;
-    let values = take(&mut out, "cache_values_out")?;
+    let keys = take(&mut out, "new_keys")?;
+    let values = take(&mut out, "new_values")?;
     drop(out);
     let v1 = vocab + 1;
     expect_shape(&logits_v, "decode logits", &[s as i64, v1 as i64])?;
@@ -141,24 +145,16 @@ pub(crate) fn decode(
         dims.layers as i64,
         s as i64,
         dims.heads as i64,
-        cache.capacity as i64,
+        1,
         dims.head_dim as i64,
     ];
-    expect_shape(&keys, "decode cache_keys_out", &kv)?;
-    expect_shape(&values, "decode cache_values_out", &kv)?;
+    expect_shape(&keys, "decode new_keys", &kv)?;
+    expect_shape(&values, "decode new_values", &kv)?;
+    cache.push(dims, &keys, &values)?;
     let (_, data) = logits_v
         .try_extract_tensor::<f32>()
         .map_err(|e| runtime("reading decode logits", e))?;
     let logits =
         Array2::from_shape_vec((s, v1), data.to_vec()).map_err(|e| runtime("decode logits", e))?;
-    Ok((
-        logits,
-        KvCache {
-            keys,
-            values,
-            slots: s,
-            capacity: cache.capacity,
-            filled: position + 1,
-        },
-    ))
+    Ok((logits, cache))
 }
