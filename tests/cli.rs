@@ -30,7 +30,14 @@ fn text(o: &Output) -> String {
 fn test_model() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = Path::new(ROOT).join("target/test-models/cli-hc-k17-m6");
+        // Keyed by the exporter's sources, so a change of the exported format regenerates it.
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        for f in ["export.py", "make_test_model.py", "model.py"] {
+            let src = std::fs::read(Path::new(ROOT).join("models/tt").join(f)).unwrap();
+            std::hash::Hash::hash(&src, &mut h);
+        }
+        let key = std::hash::Hasher::finish(&h);
+        let dir = Path::new(ROOT).join(format!("target/test-models/cli-hc-k17-m6-{key:016x}"));
         if !dir.join("model.json").exists() {
             let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
             let status = Command::new(py)
