@@ -180,3 +180,12 @@ def test_reexport_cli_keeps_metadata(exported, tmp_path):
     for g in ("prefill", "decode"):
         assert new["graphs"][g]["sha256"] == sha256_file(model_dir / f"{g}.onnx")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]  # the scratch directory is gone
+
+
+def test_decode_bench_writes_the_slot_and_profiles(exported):
+    """tt.decode_bench runs a format-2 model and its profile has the graph's matrix products."""
+    from tt.decode_bench import measure
+
+    ms, per_op = measure(exported, batch=2, position=3, threads=1, reps=2)
+    assert ms > 0 and any("MatMul" in op for op in per_op)
+    assert "ScatterElements" not in per_op and "Split" not in per_op
