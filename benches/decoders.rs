@@ -8,9 +8,10 @@
 //! `target/bench-models/` on first use, shared with the model bench). `PBS_BENCH_THREADS` sets
 //! ONNX Runtime's intra-op threads (default 2), `PBS_BENCH_REPS` the repetitions (default 7).
 
+mod common;
+
 use decoders::{build_decoder, Decoder, PlanRng, Timings, ValueHeads};
 use rand::{RngExt, SeedableRng};
-use std::path::{Path, PathBuf};
 use tt_model::{Discretizer, OnnxModel, OnnxOptions, SequenceModel, Token};
 
 const K: usize = 17;
@@ -18,35 +19,6 @@ const M: usize = 6;
 const V: usize = 100;
 const CONTEXT: usize = 5;
 const TT_HALFCHEETAH_MEDIUM: &str = "horizon = 5\nbeam_width = 32\nn_expand = 2";
-
-fn model_dir() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = root.join("target/bench-models/tt-halfcheetah");
-    if !dir.join("model.json").exists() {
-        eprintln!("generating the TT-sized test model in {}", dir.display());
-        let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
-        let status = std::process::Command::new(py)
-            .current_dir(root)
-            .env("PYTHONPATH", "models")
-            .args(["-m", "tt.make_test_model", "--out"])
-            .arg(&dir)
-            .args([
-                "--observation-dim",
-                "17",
-                "--action-dim",
-                "6",
-                "--vocab",
-                "100",
-            ])
-            .args([
-                "--layers", "4", "--heads", "4", "--embd", "128", "--seed", "0",
-            ])
-            .status()
-            .expect("run tt.make_test_model");
-        assert!(status.success(), "tt.make_test_model failed");
-    }
-    dir
-}
 
 fn decoders() -> Vec<(&'static str, Box<dyn Decoder>)> {
     let table = |extra: &str| -> toml::Table {
@@ -82,7 +54,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(7);
-    let dir = model_dir();
+    let dir = common::tt_sized_model_dir();
     let options = OnnxOptions {
         intra_threads: threads,
         ..OnnxOptions::default()

@@ -8,7 +8,8 @@
 //! threads (default 2), `PBS_BENCH_SPIN=1|0` sets idle-thread spinning (default off),
 //! `PBS_BENCH_QUICK=1` skips the uncached planning step.
 
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::time::{Duration, Instant};
 use tt_model::{
     softmax, Discretizer, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token,
@@ -37,44 +38,6 @@ impl Rng {
     fn below(&mut self, n: usize) -> usize {
         (self.next_f64() * n as f64) as usize % n
     }
-}
-
-fn model_dir() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    // Keyed on the exporter's sources, so that a changed export is regenerated, never reused.
-    let mut hasher = std::collections::hash_map::DefaultHasher::new();
-    for f in ["model.py", "export.py", "make_test_model.py"] {
-        std::hash::Hash::hash(
-            &std::fs::read(root.join("models/tt").join(f)).expect("models/tt sources"),
-            &mut hasher,
-        );
-    }
-    let key = std::hash::Hasher::finish(&hasher);
-    let dir = root.join(format!("target/bench-models/tt-halfcheetah-{key:016x}"));
-    if !dir.join("model.json").exists() {
-        eprintln!("generating the TT-sized test model in {}", dir.display());
-        let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
-        let status = std::process::Command::new(py)
-            .current_dir(root)
-            .env("PYTHONPATH", "models")
-            .args(["-m", "tt.make_test_model", "--out"])
-            .arg(&dir)
-            .args([
-                "--observation-dim",
-                "17",
-                "--action-dim",
-                "6",
-                "--vocab",
-                "100",
-            ])
-            .args([
-                "--layers", "4", "--heads", "4", "--embd", "128", "--seed", "0",
-            ])
-            .status()
-            .expect("run tt.make_test_model");
-        assert!(status.success(), "tt.make_test_model failed");
-    }
-    dir
 }
 
 fn sample(logits: &[f32], rng: &mut Rng) -> Token {
@@ -228,7 +191,7 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(2);
     let quick = std::env::var("PBS_BENCH_QUICK").is_ok_and(|v| v == "1");
-    let dir = model_dir();
+    let dir = common::tt_sized_model_dir();
     let spin =
         std::env::var("PBS_BENCH_SPIN").map_or(OnnxOptions::default().intra_spinning, |v| v == "1");
     let options = OnnxOptions {
