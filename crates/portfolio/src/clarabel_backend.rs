@@ -1,6 +1,6 @@
 //! The Clarabel (interior-point) backend.
 
-use crate::solution::clean_weights;
+use crate::solution::from_raw_solution;
 use crate::{Portfolio, PortfolioProblem, SolveError, SolveStatus};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -98,17 +98,9 @@ impl crate::QpBackend for ClarabelBackend {
                 iterations,
             });
         }
-        let weights = clean_weights(&sol.x);
-        let objective = problem.objective(&weights);
-        let kkt_residual = problem.kkt_residual(&weights);
-        Ok(Portfolio {
-            weights,
-            objective,
-            status,
-            iterations,
-            solve_time: start.elapsed(),
-            kkt_residual,
-        })
+        Ok(from_raw_solution(
+            problem, &sol.x, status, iterations, start,
+        ))
     }
 }
 

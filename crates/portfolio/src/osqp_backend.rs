@@ -1,7 +1,7 @@
 //! The OSQP (ADMM) backend.
 
 use crate::clarabel_backend::hessian_upper_csc;
-use crate::solution::clean_weights;
+use crate::solution::from_raw_solution;
 use crate::{Portfolio, PortfolioProblem, SolveError, SolveStatus};
 use osqp::{CscMatrix, Problem, Settings, Status};
 use std::borrow::Cow;
@@ -99,16 +99,6 @@ impl crate::QpBackend for OsqpBackend {
                 iterations,
             });
         };
-        let weights = clean_weights(x);
-        let objective = problem.objective(&weights);
-        let kkt_residual = problem.kkt_residual(&weights);
-        Ok(Portfolio {
-            weights,
-            objective,
-            status,
-            iterations,
-            solve_time: start.elapsed(),
-            kkt_residual,
-        })
+        Ok(from_raw_solution(problem, x, status, iterations, start))
     }
 }

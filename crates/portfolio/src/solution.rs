@@ -63,3 +63,23 @@ pub(crate) fn clean_weights(x: &[f64]) -> Vec<f64> {
     }
     w
 }
+
+/// The portfolio a tolerance-based backend returns for its raw solution `x`: cleaned weights,
+/// with objective and KKT residual computed on them (the same way for every backend).
+pub(crate) fn from_raw_solution(
+    problem: &crate::PortfolioProblem,
+    x: &[f64],
+    status: SolveStatus,
+    iterations: usize,
+    start: std::time::Instant,
+) -> Portfolio {
+    let weights = clean_weights(x);
+    Portfolio {
+        objective: problem.objective(&weights),
+        kkt_residual: problem.kkt_residual(&weights),
+        weights,
+        status,
+        iterations,
+        solve_time: start.elapsed(),
+    }
+}
