@@ -6,7 +6,10 @@
 #   nohup nice -n 19 models/data/run_all.sh >/dev/null 2>&1 &
 #
 # Outputs go under <repo>/data/ (git-ignored): sac/<env>/ (checkpoints, snapshots, manifest),
-# minari/ (datasets), logs/. Override the step budget with SAC_STEPS.
+# minari/ (datasets), logs/. Override the step budget with SAC_STEPS. Name environments as
+# arguments to run only those (each environment has its own lock, so two can run side by side):
+#
+#   nohup nice -n 19 models/data/run_all.sh Walker2d-v5 >/dev/null 2>&1 &
 
 # Everything lives in main() so bash has parsed the whole script before it runs: editing the file
 # while a long run is in progress cannot change what that run does.
@@ -19,17 +22,22 @@ main() {
     data="$repo/data"
     steps="${SAC_STEPS:-300000}"
     mkdir -p "$data/logs" "$data/sac" "$data/minari"
-
-    exec 9>"$data/logs/run_all.lock"
-    if ! flock -n 9; then
-        echo "another run_all.sh holds $data/logs/run_all.lock; exiting" >&2
-        exit 1
-    fi
-    echo "$(date -u +%FT%TZ) run_all start (pid $$, steps $steps)" >>"$data/logs/run_all.log"
+    local envs=("$@")
+    [ ${#envs[@]} -gt 0 ] || envs=(HalfCheetah-v5 Hopper-v5 Walker2d-v5)
 
     cd "$repo/models"
-    local env
-    for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5; do
+    local env fd=9
+    for env in "${envs[@]}"; do
+        fd=$((fd + 1))
+        eval "exec $fd>\"\$data/logs/run_all.$env.lock\""
+        if ! flock -n "$fd"; then
+            echo "another run_all.sh holds $data/logs/run_all.$env.lock; exiting" >&2
+            exit 1
+        fi
+    done
+    echo "$(date -u +%FT%TZ) run_all start (pid $$, steps $steps, ${envs[*]})" >>"$data/logs/run_all.log"
+
+    for env in "${envs[@]}"; do
         if "$py" -m data.stage_done --run "$data/sac/$env" --steps "$steps"; then
             echo "$(date -u +%FT%TZ) $env training already finished" >>"$data/logs/run_all.log"
         else
