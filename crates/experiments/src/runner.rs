@@ -72,10 +72,19 @@ pub fn run(
     write_manifest(exp, &hash, &commit, &versions)?;
 
     let done = read_all(&exp.output)?;
-    let pending: Vec<&RunSpec> = mine
+    let mut pending: Vec<&RunSpec> = mine
         .iter()
         .filter(|r| !done.contains_key(&r.run_id))
         .collect();
+    // Seed-major: every env x decoder cell gains its next seed before any cell gains two, so an
+    // experiment stopped part-way (a session ending, a killed job) leaves balanced cells.
+    let seed_rank = |seed: u64| {
+        exp.seeds
+            .iter()
+            .position(|&s| s == seed)
+            .unwrap_or(usize::MAX)
+    };
+    pending.sort_by_key(|r| seed_rank(r.seed));
     let skipped = mine.len() - pending.len();
     tracing::info!(experiment = %exp.name, shard = %shard, total = mine.len(), skipped, pending = pending.len(), "starting");
 

@@ -198,3 +198,27 @@ fn sigkill_mid_run_then_restart_loses_and_duplicates_nothing() {
         );
     }
 }
+
+#[test]
+fn runs_execute_seed_major_so_a_stopped_experiment_has_balanced_cells() {
+    // One worker thread: the records file's line order is the execution order.
+    let dir = scratch("seed-major");
+    let config = BASE
+        .replace("threads = 2", "threads = 1")
+        .replace("seeds = [0, 1, 2]", "seeds = [2, 0, 1]");
+    let exp = experiments::load(&setup(&dir, &config), validators()).unwrap();
+    experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    let files = experiments::store::record_files(&exp.output).unwrap();
+    assert_eq!(files.len(), 1);
+    let seeds: Vec<u64> = experiments::store::read_file(&files[0])
+        .unwrap()
+        .into_iter()
+        .map(|r| r.seed)
+        .collect();
+    // 2 envs x (1 beam + 6 pbs variants) = 14 runs per seed, seeds in the order written.
+    let expected: Vec<u64> = [2u64, 0, 1]
+        .iter()
+        .flat_map(|&s| std::iter::repeat_n(s, 14))
+        .collect();
+    assert_eq!(seeds, expected);
+}
