@@ -18,6 +18,10 @@ pub struct RunArgs {
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
     threads: Option<std::num::NonZeroUsize>,
+    /// ONNX Runtime threads per episode (default: the cores divided among the episodes at
+    /// once). Recorded in every record; keep it fixed to reproduce records bit for bit.
+    #[arg(long)]
+    intra_threads: Option<std::num::NonZeroUsize>,
 }
 
 /// Arguments of `pbs dry-run`.
@@ -35,7 +39,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config)?;
     let threads = args.threads.map_or(exp.threads, usize::from);
     let assets = locomotion::assets_dir_from_env()?;
-    let runner = TaskRunner::new(assets, intra_threads(threads));
+    let runner = TaskRunner::new(
+        assets,
+        args.intra_threads
+            .map_or_else(|| intra_threads(threads), usize::from),
+    );
     let summary = experiments::run(
         &exp,
         &runner,

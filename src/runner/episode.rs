@@ -24,6 +24,7 @@ pub struct TaskRunner {
     assets: std::path::PathBuf,
     envs: Mutex<HashMap<EnvId, EnvFactory>>,
     models: ModelPool,
+    intra_threads: usize,
 }
 
 impl TaskRunner {
@@ -37,6 +38,7 @@ impl TaskRunner {
                 intra_threads: intra_threads.max(1),
                 ..OnnxOptions::default()
             }),
+            intra_threads: intra_threads.max(1),
         }
     }
 
@@ -142,6 +144,12 @@ impl EpisodeRunner for TaskRunner {
         v.insert("pbs".into(), env!("CARGO_PKG_VERSION").into());
         v.insert("mujoco".into(), mujoco_rs::mujoco_version().to_string());
         v.insert("onnxruntime".into(), onnxruntime_version());
+        // Float reductions may group differently with another thread count, so a rerun that
+        // must match a record bit for bit uses the same count (`pbs run --intra-threads`).
+        v.insert(
+            "onnxruntime_intra_threads".into(),
+            self.intra_threads.to_string(),
+        );
         v
     }
 }
