@@ -157,6 +157,7 @@ pub(crate) fn envs(
             dataset,
             model,
             model_hash: info.hash,
+            params: Default::default(),
         });
     }
     Ok(out)

@@ -1,6 +1,7 @@
 //! Loading and validating an experiment config: every problem is reported with file, line and
 //! column before any work starts.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::checks::{
@@ -8,6 +9,7 @@ use crate::checks::{
 };
 use crate::error::ConfigError;
 use crate::location::{line_column, SpanIndex};
+use crate::overrides::env_overrides;
 use crate::schema::RawConfig;
 use crate::sweep::{decoder_variants, parse_sweeps, Sweep, Variant};
 use crate::validate::Validators;
@@ -23,6 +25,20 @@ pub struct EnvEntry {
     pub model: PathBuf,
     /// Content hash reported by the model checker.
     pub model_hash: String,
+    /// Per-decoder parameter overrides for this environment (`[env.params]`): decoder entry
+    /// name -> table laid over that entry's params (after sweeps) by
+    /// [`crate::overrides::overlay`].
+    pub params: BTreeMap<String, toml::Table>,
+}
+
+impl EnvEntry {
+    /// The params a run of `decoder` with variant params `params` uses in this environment.
+    pub fn resolve(&self, decoder: &str, params: &toml::Table) -> toml::Table {
+        match self.params.get(decoder) {
+            Some(over) => crate::overrides::overlay(params, over),
+            None => params.clone(),
+        }
+    }
 }
 
 /// One decoder entry as written (before sweeps).
@@ -153,24 +169,54 @@ pub fn parse(
         MAX_EPISODE_LENGTH,
     )? as u64;
     let seeds = seeds(&loc, &raw.seeds)?;
-    let envs = envs(&loc, &raw, &base, validators)?;
+    let mut envs = envs(&loc, &raw, &base, validators)?;
     let decoders = decoders(&loc, &raw, validators)?;
     let sweeps = parse_sweeps(&loc, &raw.sweep, &decoders)?;
+    for (j, (env, raw_env)) in envs.iter_mut().zip(&raw.envs).enumerate() {
+        env.params = env_overrides(&loc, j, &raw_env.params, &decoders, &sweeps)?;
+    }
     let mut variants = Vec::with_capacity(decoders.len());
     for (i, entry) in decoders.iter().enumerate() {
         let entry_variants = decoder_variants(&loc, entry, &sweeps)?;
         for variant in &entry_variants {
-            if let Err(e) = validators.decoders.validate(&entry.kind, &variant.params) {
-                let path = match &e.field {
-                    Some(field) => variant
+            // The variant as written, then once more in every environment that overrides it.
+            let overriding = envs
+                .iter()
+                .enumerate()
+                .filter(|(_, env)| env.params.contains_key(&entry.name));
+            let checks = std::iter::once((None, variant.params.clone())).chain(
+                overriding
+                    .map(|(j, env)| (Some((j, env)), env.resolve(&entry.name, &variant.params))),
+            );
+            for (env, params) in checks {
+                let Err(e) = validators.decoders.validate(&entry.kind, &params) else {
+                    continue;
+                };
+                let over = env.and_then(|(j, env)| {
+                    let field = e.field.as_deref()?;
+                    let head = field.split('.').next()?;
+                    env.params[&entry.name]
+                        .contains_key(head)
+                        .then(|| format!("env[{j}].params.{}.{field}", entry.name))
+                });
+                let path = match (&over, &e.field) {
+                    (Some(p), _) => p.clone(),
+                    (None, Some(field)) => variant
                         .source_of(field)
                         .unwrap_or_else(|| format!("decoder[{i}].params.{field}")),
-                    None => format!("decoder[{i}].params"),
+                    (None, None) => format!("decoder[{i}].params"),
                 };
-                let which = if variant.swept.is_empty() {
+                let mut which = Vec::new();
+                if !variant.swept.is_empty() {
+                    which.push(format!("variant {}", variant.label));
+                }
+                if let Some((_, env)) = env {
+                    which.push(format!("in {} / {}", env.id, env.dataset));
+                }
+                let which = if which.is_empty() {
                     String::new()
                 } else {
-                    format!(" (variant {})", variant.label)
+                    format!(" ({})", which.join(", "))
                 };
                 return Err(loc.at(
                     &path,

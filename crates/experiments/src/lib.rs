@@ -45,6 +45,7 @@ pub mod error;
 pub mod location;
 pub mod manifest;
 pub mod merge;
+pub mod overrides;
 pub mod plan;
 pub mod provenance;
 pub mod record;

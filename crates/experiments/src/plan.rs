@@ -53,7 +53,7 @@ pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
                         decoder: entry.name.clone(),
                         decoder_kind: entry.kind.clone(),
                         variant: variant.label.clone(),
-                        params: variant.params.clone(),
+                        params: env.resolve(&entry.name, &variant.params),
                         swept: variant.swept.clone(),
                         seed,
                         episode_length: exp.episode_length,

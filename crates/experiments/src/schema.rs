@@ -37,6 +37,8 @@ pub(crate) struct RawEnv {
     pub id: String,
     pub model: String,
     pub dataset: Option<String>,
+    #[serde(default)]
+    pub params: toml::Table,
 }
 
 /// One `[[decoder]]` entry.
@@ -141,6 +143,7 @@ pub const SCHEMA_KEYS: &[&str] = &[
     "env.id",
     "env.model",
     "env.dataset",
+    "env.params",
     "decoder",
     "decoder.name",
     "decoder.kind",

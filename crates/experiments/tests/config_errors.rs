@@ -209,3 +209,39 @@ fn missing_file_is_a_read_error() {
         experiments::load(std::path::Path::new("/nonexistent/x.toml"), validators()).unwrap_err();
     assert!(matches!(err, ConfigError::Read { .. }));
 }
+
+const HOP: &str = "model = \"models/hop\"\n";
+
+#[test]
+fn env_params_must_name_a_decoder() {
+    let to = "model = \"models/hop\"\nparams = { bean = { width = 2 } }\n";
+    let (msg, line, col) = error_of(HOP, to);
+    assert!(msg.contains("`bean` is not a decoder entry name"), "{msg}");
+    assert!(msg.contains("allowed: beam, pbs"), "{msg}");
+    assert_eq!((line, col), pos(HOP, to, "{ width = 2 }"));
+}
+
+#[test]
+fn env_params_of_a_decoder_must_be_a_table() {
+    let to = "model = \"models/hop\"\nparams = { beam = 3 }\n";
+    let (msg, line, col) = error_of(HOP, to);
+    assert!(msg.contains("must be a table"), "{msg}");
+    assert_eq!((line, col), pos(HOP, to, "3 }"));
+}
+
+#[test]
+fn env_params_may_not_set_a_swept_key() {
+    let to = "model = \"models/hop\"\nparams = { pbs = { delta = 5.0 } }\n";
+    let (msg, line, col) = error_of(HOP, to);
+    assert!(msg.contains("both set for this environment and swept"), "{msg}");
+    assert_eq!((line, col), pos(HOP, to, "5.0"));
+}
+
+#[test]
+fn invalid_env_param_is_reported_at_the_env_table_with_the_env_named() {
+    let to = "model = \"models/hop\"\nparams = { beam = { width = 0 } }\n";
+    let (msg, line, col) = error_of(HOP, to);
+    assert!(msg.contains("in Hopper-v5 / hopper-medium"), "{msg}");
+    assert!(msg.contains("expected an integer >= 1"), "{msg}");
+    assert_eq!((line, col), pos(HOP, to, "0 }"));
+}

@@ -128,3 +128,30 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn env_params_override_one_decoder_in_one_env_only() {
+    let text = BASE.replace(
+        "model = \"models/hop\"\n",
+        "model = \"models/hop\"\nparams = { beam = { width = 16, bonus = 2.0 } }\n",
+    );
+    let runs = runs_of(&text);
+    assert_eq!(runs.len(), 2 * (1 + 6) * 3, "overrides add no runs");
+    for r in &runs {
+        let width = r.params["width"].as_integer();
+        match (r.env.as_str(), r.decoder.as_str()) {
+            ("Hopper-v5", "beam") => {
+                assert_eq!(width, Some(16));
+                assert_eq!(r.params["bonus"].as_float(), Some(2.0));
+            }
+            _ => {
+                assert_eq!(width, Some(4), "{} {}", r.env, r.variant);
+                assert!(!r.params.contains_key("bonus"));
+            }
+        }
+    }
+    // Runs the override does not touch keep their ids; the overridden ones get new ids.
+    let plain: BTreeSet<String> = runs_of(BASE).into_iter().map(|r| r.run_id).collect();
+    let over: BTreeSet<String> = runs.into_iter().map(|r| r.run_id).collect();
+    assert_eq!(plain.difference(&over).count(), 3, "Hopper beam x 3 seeds");
+}
