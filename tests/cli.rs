@@ -29,32 +29,46 @@ fn text(o: &Output) -> String {
 /// exporter the real models use.
 fn test_model() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        // Keyed by the exporter's sources, so a change of the exported format regenerates it.
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        for f in ["export.py", "make_test_model.py", "model.py"] {
-            let src = std::fs::read(Path::new(ROOT).join("models/tt").join(f)).unwrap();
-            std::hash::Hash::hash(&src, &mut h);
-        }
-        let key = std::hash::Hasher::finish(&h);
-        let dir = Path::new(ROOT).join(format!("target/test-models/cli-hc-k17-m6-{key:016x}"));
-        if !dir.join("model.json").exists() {
-            let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
-            let status = Command::new(py)
-                .current_dir(ROOT)
-                .env("PYTHONPATH", "models")
-                .args(["-m", "tt.make_test_model", "--out"])
-                .arg(&dir)
-                .args(["--observation-dim", "17", "--action-dim", "6"])
-                .args([
-                    "--layers", "2", "--heads", "2", "--embd", "64", "--seed", "0",
-                ])
-                .status()
-                .expect("run tt.make_test_model");
-            assert!(status.success(), "tt.make_test_model failed");
-        }
-        dir
-    })
+    DIR.get_or_init(|| make_test_model("hc", 17, 6))
+}
+
+/// The same for Hopper's layout (K = 11, M = 3).
+fn hopper_test_model() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| make_test_model("hopper", 11, 3))
+}
+
+/// A random 2-layer TT with `k` observation and `m` action dimensions under target/.
+fn make_test_model(tag: &str, k: usize, m: usize) -> PathBuf {
+    // Keyed by the exporter's sources, so a change of the exported format regenerates it.
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for f in ["export.py", "make_test_model.py", "model.py"] {
+        let src = std::fs::read(Path::new(ROOT).join("models/tt").join(f)).unwrap();
+        std::hash::Hash::hash(&src, &mut h);
+    }
+    let key = std::hash::Hasher::finish(&h);
+    let dir = Path::new(ROOT).join(format!("target/test-models/cli-{tag}-k{k}-m{m}-{key:016x}"));
+    if !dir.join("model.json").exists() {
+        let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
+        let status = Command::new(py)
+            .current_dir(ROOT)
+            .env("PYTHONPATH", "models")
+            .args(["-m", "tt.make_test_model", "--out"])
+            .arg(&dir)
+            .args([
+                "--observation-dim",
+                &k.to_string(),
+                "--action-dim",
+                &m.to_string(),
+            ])
+            .args([
+                "--layers", "2", "--heads", "2", "--embd", "64", "--seed", "0",
+            ])
+            .status()
+            .expect("run tt.make_test_model");
+        assert!(status.success(), "tt.make_test_model failed");
+    }
+    dir
 }
 
 /// A fresh scratch directory under target/ for one test.
@@ -320,21 +334,30 @@ fn slurm_script_runs_the_shards() {
 #[test]
 fn shipped_configs_are_valid() {
     // Every experiments/*.toml, checked by the real decoder registry and env registry; the
-    // shipped model may not be trained yet, so its path is replaced by the test model (same
-    // HalfCheetah layout) and the output by a scratch directory.
+    // models may not be trained or converted here, so each path is replaced by a test model
+    // of the env's layout (Walker2d shares HalfCheetah's K = 17, M = 6) and the output by a
+    // scratch directory.
     let dir = scratch("shipped");
-    let model = test_model().display().to_string();
     let mut checked = 0;
     for entry in std::fs::read_dir(Path::new(ROOT).join("experiments")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_none_or(|x| x != "toml") {
             continue;
         }
+        let mut env = String::new();
         let body: String = std::fs::read_to_string(&path)
             .unwrap()
             .lines()
             .map(|l| {
+                if let Some(id) = l.strip_prefix("id = ") {
+                    env = id.to_string();
+                }
                 if l.starts_with("model = ") {
+                    let model = if env.contains("Hopper") {
+                        hopper_test_model()
+                    } else {
+                        test_model()
+                    };
                     format!("model = {model:?}")
                 } else if l.starts_with("output = ") {
                     "output = \"out\"".to_string()
@@ -350,7 +373,7 @@ fn shipped_configs_are_valid() {
         assert!(out.status.success(), "{}: {}", path.display(), text(&out));
         checked += 1;
     }
-    assert!(checked >= 2, "found {checked} configs");
+    assert!(checked >= 4, "found {checked} configs");
 }
 
 #[test]
