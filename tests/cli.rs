@@ -201,6 +201,14 @@ fn run_is_deterministic_normalised_and_reported() {
         assert_eq!(r["outcome"], "time_limit");
         let ebw = r["series"]["effective_beam_width"].as_array().unwrap();
         assert_eq!(ebw.len(), 4);
+        // The per-step rewards add up to the return; one predicted return per plan.
+        let rewards = r["series"]["reward"].as_array().unwrap();
+        let sum: f64 = rewards.iter().map(|x| x.as_f64().unwrap()).sum();
+        assert_eq!(rewards.len(), 4);
+        assert!((sum - raw).abs() <= 1e-9 * raw.abs().max(1.0), "{sum} vs {raw}");
+        let predicted = r["series"]["predicted_return"].as_array().unwrap();
+        assert_eq!(predicted.len(), 4);
+        assert!(predicted.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)));
         let components = r["timing"]["components_mean_s"].as_object().unwrap();
         for c in ["model", "env", "solver", "scoring", "other"] {
             assert!(components.contains_key(c), "{c} missing in {r}");

@@ -62,12 +62,15 @@ impl TaskRunner {
 struct EpisodeDiagnostics {
     effective_beam_width: Vec<f64>,
     portfolio_size: Vec<f64>,
+    predicted_return: Vec<f64>,
+    reward: Vec<f64>,
     solver_failures: u64,
 }
 
 impl EpisodeDiagnostics {
     /// Records one plan: its effective beam width (distinct kept sequences, averaged over the
-    /// planning steps), PBS's portfolio effective size `1 / sum w^2`, and solver failures.
+    /// planning steps), PBS's portfolio effective size `1 / sum w^2`, solver failures, and the
+    /// return the model predicted for the executed plan.
     fn add(&mut self, plan: &PlanDiagnostics) {
         let steps = &plan.steps;
         if !steps.is_empty() {
@@ -86,6 +89,15 @@ impl EpisodeDiagnostics {
                 .push(sizes.iter().sum::<f64>() / sizes.len() as f64);
         }
         self.solver_failures += plan.solver_events().count() as u64;
+        // The model's discounted return estimate of the plan that was executed.
+        let chosen = steps.last().and_then(|last| {
+            let c = *last.kept.get(plan.chosen_beam)?;
+            last.returns.get(c).copied()
+        });
+        // (JSON has no NaN: a decoder that reports no step leaves the series shorter.)
+        if let Some(r) = chosen {
+            self.predicted_return.push(r);
+        }
     }
 
     fn finish(self) -> (Diagnostics, BTreeMap<String, Vec<f64>>) {
@@ -107,6 +119,8 @@ impl EpisodeDiagnostics {
         if !self.portfolio_size.is_empty() {
             series.insert("portfolio_effective_size".to_string(), self.portfolio_size);
         }
+        series.insert("predicted_return".to_string(), self.predicted_return);
+        series.insert("reward".to_string(), self.reward);
         (diagnostics, series)
     }
 }
@@ -220,6 +234,7 @@ fn play(
             step.reward
         };
         raw_return += reward;
+        diag.reward.push(reward);
         if step.outcome == StepOutcome::Running {
             planner
                 .observe(&obs, &action, reward)

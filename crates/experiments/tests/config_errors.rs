@@ -233,7 +233,10 @@ fn env_params_of_a_decoder_must_be_a_table() {
 fn env_params_may_not_set_a_swept_key() {
     let to = "model = \"models/hop\"\nparams = { pbs = { delta = 5.0 } }\n";
     let (msg, line, col) = error_of(HOP, to);
-    assert!(msg.contains("both set for this environment and swept"), "{msg}");
+    assert!(
+        msg.contains("both set for this environment and swept"),
+        "{msg}"
+    );
     assert_eq!((line, col), pos(HOP, to, "5.0"));
 }
 
