@@ -230,3 +230,43 @@ fn across_dataset_comparison_matches_table1_rows() {
         "{md}"
     );
 }
+
+#[test]
+fn costs_average_components_and_compare_predictions_with_realised_returns() {
+    // Two terminated 3-step episodes with gamma = 0.5 (every step usable): realised
+    // returns-to-go by hand are [1 + 0.5*2 + 0.25*4, 2 + 0.5*4, 4] = [3, 4, 4] and
+    // [0, 0, 2] from rewards [0, -1, 2] -> [0 - 0.5 + 0.5, -1 + 1, 2].
+    let mut a = record("d", "beam", 0, 1.0);
+    let mut b = record("d", "beam", 1, 2.0);
+    for (r, rewards, predicted, model_s) in [
+        (&mut a, [1.0, 2.0, 4.0], [3.0, 4.0, 4.0], 0.2),
+        (&mut b, [0.0, -1.0, 2.0], [0.0, 0.0, 2.0], 0.4),
+    ] {
+        r.outcome = Outcome::Terminated;
+        r.params.insert("discount".into(), toml::Value::Float(0.5));
+        r.series.insert("reward".into(), rewards.to_vec());
+        r.series
+            .insert("predicted_return".into(), predicted.to_vec());
+        r.timing.step_mean_s = model_s + 0.1;
+        r.timing.components_mean_s.insert("model".into(), model_s);
+        r.timing.components_mean_s.insert("env".into(), 0.1);
+        r.diagnostics.mean_effective_beam_width = Some(model_s * 10.0);
+    }
+    let set = experiments::report::ResultSet::new(vec![a, b], None);
+    let rows = experiments::report::cost_rows(&set);
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(r.episodes, 2);
+    assert!((r.step_s - 0.4).abs() < 1e-12);
+    assert_eq!(r.components[0].0, "model");
+    assert!((r.components[0].1 - 0.3).abs() < 1e-12);
+    assert!((r.effective_beam_width.unwrap() - 3.0).abs() < 1e-12);
+    let (pred, real, corr, n) = r.prediction.unwrap();
+    assert_eq!(n, 6);
+    assert!((pred - 13.0 / 6.0).abs() < 1e-12, "{pred}");
+    assert!((real - 13.0 / 6.0).abs() < 1e-12, "{real}");
+    assert!(
+        (corr - 1.0).abs() < 1e-12,
+        "predictions equal realised: {corr}"
+    );
+}

@@ -1,6 +1,7 @@
 //! Reports from a results directory: the paper's Table 1 (Markdown and CSV), significance of
-//! each decoder against the baseline, and SVG plots.
+//! each decoder against the baseline, time and search diagnostics per decoder, and SVG plots.
 
+mod costs;
 mod plots;
 mod significance;
 mod table;
@@ -14,6 +15,7 @@ use crate::manifest::write_atomic;
 use crate::record::EpisodeRecord;
 use crate::store::read_all;
 
+pub use costs::{cost_rows, CostRow};
 pub use plots::write_plots;
 pub use significance::{average_comparisons, significance, AverageComparison, Comparison};
 pub use table::{table1, Table1};
@@ -185,8 +187,8 @@ pub fn load_results(results: &Path) -> Result<ResultSet, ExperimentError> {
     Ok(ResultSet::new(records, manifest.as_ref()))
 }
 
-/// Writes `table1.md`, `table1.csv`, `significance.md`, `significance.csv` and `plots/*.svg`
-/// into `out`; returns the files written.
+/// Writes `table1.md`, `table1.csv`, `significance.md`, `significance.csv`, `costs.md`,
+/// `costs.csv` and `plots/*.svg` into `out`; returns the files written.
 pub fn write_report(
     results: &Path,
     out: &Path,
@@ -212,6 +214,9 @@ pub fn write_report(
             + &significance::average_markdown(&avg, &baseline, options),
     )?;
     put("significance.csv", significance::csv(&cmp))?;
+    let rows = cost_rows(&set);
+    put("costs.md", costs::markdown(&rows))?;
+    put("costs.csv", costs::csv(&rows))?;
     files.extend(write_plots(&set, &out.join("plots"))?);
     Ok(files)
 }
