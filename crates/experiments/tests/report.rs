@@ -270,3 +270,20 @@ fn costs_average_components_and_compare_predictions_with_realised_returns() {
         "predictions equal realised: {corr}"
     );
 }
+
+#[test]
+fn records_of_one_dataset_from_two_models_are_refused() {
+    let dir = scratch("rep-two-models");
+    let mut w = RecordWriter::new(&dir, "hand");
+    w.append(&record("a", "beam", 0, 1.0)).unwrap();
+    let mut other = record("a", "beam", 1, 2.0);
+    other.provenance.model_hash = "recalibrated".into();
+    w.append(&other).unwrap();
+    let err = write_report(&dir, &dir.join("report"), &ReportOptions::default()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("Hopper-v5 / a come from 2 different models"),
+        "{msg}"
+    );
+    assert!(msg.contains("recalibrated (1 episodes)"), "{msg}");
+}

@@ -183,8 +183,42 @@ pub fn load_results(results: &Path) -> Result<ResultSet, ExperimentError> {
             results.display()
         )));
     }
+    check_one_model_per_dataset(results, &records)?;
     let manifest = read_manifest(results)?;
     Ok(ResultSet::new(records, manifest.as_ref()))
+}
+
+/// Refuses a results directory whose records for one (env, dataset) row come from different
+/// models (e.g. episodes before and after the model was re-calibrated): their returns would be
+/// averaged into one Table 1 cell.
+fn check_one_model_per_dataset(
+    results: &Path,
+    records: &[EpisodeRecord],
+) -> Result<(), ExperimentError> {
+    let mut hashes: BTreeMap<(&str, &str), BTreeMap<&str, usize>> = BTreeMap::new();
+    for r in records {
+        *hashes
+            .entry((&r.env, &r.dataset))
+            .or_default()
+            .entry(&r.provenance.model_hash)
+            .or_default() += 1;
+    }
+    for ((env, dataset), models) in hashes {
+        if models.len() > 1 {
+            let list: Vec<String> = models
+                .iter()
+                .map(|(h, n)| format!("{h} ({n} episodes)"))
+                .collect();
+            return Err(ExperimentError::Report(format!(
+                "{}: the records of {env} / {dataset} come from {} different models: {}; \
+                 move the episodes of the models not wanted out of records/",
+                results.display(),
+                models.len(),
+                list.join(", ")
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Writes `table1.md`, `table1.csv`, `significance.md`, `significance.csv`, `costs.md`,
