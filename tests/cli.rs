@@ -205,10 +205,15 @@ fn run_is_deterministic_normalised_and_reported() {
         let rewards = r["series"]["reward"].as_array().unwrap();
         let sum: f64 = rewards.iter().map(|x| x.as_f64().unwrap()).sum();
         assert_eq!(rewards.len(), 4);
-        assert!((sum - raw).abs() <= 1e-9 * raw.abs().max(1.0), "{sum} vs {raw}");
+        assert!(
+            (sum - raw).abs() <= 1e-9 * raw.abs().max(1.0),
+            "{sum} vs {raw}"
+        );
         let predicted = r["series"]["predicted_return"].as_array().unwrap();
         assert_eq!(predicted.len(), 4);
-        assert!(predicted.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)));
+        assert!(predicted
+            .iter()
+            .all(|x| x.as_f64().is_some_and(f64::is_finite)));
         let components = r["timing"]["components_mean_s"].as_object().unwrap();
         for c in ["model", "env", "solver", "scoring", "other"] {
             assert!(components.contains_key(c), "{c} missing in {r}");
