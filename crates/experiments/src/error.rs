@@ -124,6 +124,19 @@ pub enum ExperimentError {
         /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// Another process is already running this shard into this output directory.
+    #[error(
+        "another `run` already holds {lock} (shard {shard} of {output}); wait for it or stop it \
+         — two processes would play the same episodes twice"
+    )]
+    Busy {
+        /// The output directory.
+        output: PathBuf,
+        /// The shard.
+        shard: String,
+        /// The lock file.
+        lock: PathBuf,
+    },
     /// A report could not be made from the records.
     #[error("report: {0}")]
     Report(String),

@@ -67,6 +67,7 @@ pub fn run(
         .into_iter()
         .filter(|r| shard.contains(&r.run_id))
         .collect();
+    let _lock = lock_shard(&exp.output, &shard)?;
     let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
     let versions = versions(runner.versions());
     write_manifest(exp, &hash, &commit, &versions)?;
@@ -246,4 +247,33 @@ pub fn dry_run(exp: &Experiment, shard: Option<Shard>) -> Result<String, Experim
         exp.output.display()
     ));
     Ok(out)
+}
+
+/// Takes `OUTPUT/.lock-SHARD` for the life of the returned file (the OS releases it when the
+/// process ends, however it ends), so a second `run` of the same shard refuses to start.
+fn lock_shard(output: &std::path::Path, shard: &Shard) -> Result<std::fs::File, ExperimentError> {
+    std::fs::create_dir_all(output).map_err(|source| ExperimentError::Write {
+        path: output.to_path_buf(),
+        source,
+    })?;
+    let path = output.join(format!(".lock-{}", shard.tag()));
+    let write_err = |source| ExperimentError::Write {
+        path: path.clone(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(write_err)?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(ExperimentError::Busy {
+            output: output.to_path_buf(),
+            shard: shard.to_string(),
+            lock: path,
+        }),
+        Err(std::fs::TryLockError::Error(e)) => Err(write_err(e)),
+    }
 }

@@ -222,3 +222,30 @@ fn runs_execute_seed_major_so_a_stopped_experiment_has_balanced_cells() {
         .collect();
     assert_eq!(seeds, expected);
 }
+
+#[test]
+fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
+    let dir = scratch("busy");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    std::fs::create_dir_all(&exp.output).unwrap();
+    // What the first process holds (the lock is per open file, so this handle conflicts with
+    // the one `run` opens even inside one process).
+    let held = std::fs::File::create(exp.output.join(".lock-shard-0-of-1")).unwrap();
+    held.lock().unwrap();
+    let err = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap_err();
+    assert!(
+        matches!(err, experiments::ExperimentError::Busy { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("shard 0/1"), "{err}");
+    assert!(experiments::store::read_all(&exp.output).unwrap().is_empty());
+    // Another shard is not blocked, and the shard runs once the lock is released.
+    let other = RunOptions {
+        shard: Some("1/2".parse().unwrap()),
+        ..quiet()
+    };
+    assert!(experiments::run(&exp, &SyntheticRunner, &other).is_ok());
+    drop(held);
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!(s.total, 42);
+}
