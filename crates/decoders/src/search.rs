@@ -68,7 +68,7 @@ fn row_slice<'a>(row: &'a ndarray::ArrayView1<'_, f32>) -> Result<&'a [f32], Dec
 }
 
 fn check_prefix(prefix: &[Token], k: usize, d: usize, v: usize) -> Result<(), DecodeError> {
-    if prefix.len() < k || (prefix.len() - k) % d != 0 {
+    if prefix.len() < k || !(prefix.len() - k).is_multiple_of(d) {
         return Err(DecodeError::InvalidPrefix(format!(
             "length {} is not (context transitions) * {d} + {k} (observation)",
             prefix.len()

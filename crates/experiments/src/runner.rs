@@ -115,7 +115,7 @@ pub fn run(
                 let t0 = Instant::now();
                 let mut tick = || {
                     let n = steps.fetch_add(1, Ordering::Relaxed) + 1;
-                    if n % 64 == 0 {
+                    if n.is_multiple_of(64) {
                         let rate = n as f64 / started.elapsed().as_secs_f64().max(1e-9);
                         bar.set_message(format!("{rate:.0} env steps/s"));
                     }

@@ -238,7 +238,9 @@ fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
         "{err}"
     );
     assert!(err.to_string().contains("shard 0/1"), "{err}");
-    assert!(experiments::store::read_all(&exp.output).unwrap().is_empty());
+    assert!(experiments::store::read_all(&exp.output)
+        .unwrap()
+        .is_empty());
     // Another shard is not blocked, and the shard runs once the lock is released.
     let other = RunOptions {
         shard: Some("1/2".parse().unwrap()),

@@ -76,9 +76,9 @@ fn plan_episode(id: EnvId, k: usize, action_dim: usize, rng: &mut ChaCha8Rng) ->
         _ if k % 5 == 1 => (3 + k % 7, 1000),
         _ => (1000, 1000),
     };
-    let scale = if k % 2 == 0 { 1.0 } else { 2.5 };
+    let scale = if k.is_multiple_of(2) { 1.0 } else { 2.5 };
     let mut draw = || -scale + 2.0 * scale * rng.random::<f64>();
-    let actions = if (k / 2) % 2 == 0 {
+    let actions = if (k / 2).is_multiple_of(2) {
         Actions::F64(
             (0..len)
                 .map(|_| (0..action_dim).map(|_| draw()).collect())

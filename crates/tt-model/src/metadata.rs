@@ -168,7 +168,7 @@ impl ModelMetadata {
         if self.n_layer == 0 {
             return Err(bad("n_layer", "must be positive".into()));
         }
-        if self.n_head == 0 || self.n_embd == 0 || self.n_embd % self.n_head != 0 {
+        if self.n_head == 0 || self.n_embd == 0 || !self.n_embd.is_multiple_of(self.n_head) {
             return Err(bad(
                 "n_embd",
                 format!(
