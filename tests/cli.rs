@@ -221,8 +221,20 @@ fn run_is_deterministic_normalised_and_reported() {
     }
     // PBS episodes carry the portfolio's effective size, beam episodes do not.
     for r in &ra {
-        let size = &r["diagnostics"]["extra"]["mean_portfolio_effective_size"];
-        assert_eq!(size.is_number(), r["decoder"] == "pbs", "{r}");
+        let extra = &r["diagnostics"]["extra"];
+        for key in [
+            "mean_portfolio_effective_size",
+            "mean_portfolio_mu",
+            "mean_portfolio_sigma",
+        ] {
+            assert_eq!(extra[key].is_number(), r["decoder"] == "pbs", "{key}: {r}");
+        }
+        if r["decoder"] == "pbs" {
+            assert!(
+                extra["mean_portfolio_sigma"].as_f64().unwrap() >= 0.0,
+                "{r}"
+            );
+        }
     }
     // Identical apart from timings: two independent processes, same config and seeds.
     let strip = |mut r: serde_json::Value| {

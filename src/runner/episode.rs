@@ -62,6 +62,8 @@ impl TaskRunner {
 struct EpisodeDiagnostics {
     effective_beam_width: Vec<f64>,
     portfolio_size: Vec<f64>,
+    portfolio_mu: Vec<f64>,
+    portfolio_sigma: Vec<f64>,
     predicted_return: Vec<f64>,
     reward: Vec<f64>,
     solver_failures: u64,
@@ -88,6 +90,15 @@ impl EpisodeDiagnostics {
             self.portfolio_size
                 .push(sizes.iter().sum::<f64>() / sizes.len() as f64);
         }
+        // The scale of PBS's problem: mean candidate mu and sigma over the plan's steps.
+        let mean = |xs: &[f64]| xs.iter().sum::<f64>() / xs.len().max(1) as f64;
+        let portfolios: Vec<_> = steps.iter().filter_map(|s| s.portfolio.as_ref()).collect();
+        if !portfolios.is_empty() {
+            let mu: Vec<f64> = portfolios.iter().map(|p| mean(&p.mu)).collect();
+            let sigma: Vec<f64> = portfolios.iter().map(|p| mean(&p.sigma)).collect();
+            self.portfolio_mu.push(mean(&mu));
+            self.portfolio_sigma.push(mean(&sigma));
+        }
         self.solver_failures += plan.solver_events().count() as u64;
         // The model's discounted return estimate of the plan that was executed.
         let chosen = steps.last().and_then(|last| {
@@ -105,6 +116,12 @@ impl EpisodeDiagnostics {
         let mut extra = BTreeMap::new();
         if let Some(m) = mean(&self.portfolio_size) {
             extra.insert("mean_portfolio_effective_size".to_string(), m);
+        }
+        if let Some(m) = mean(&self.portfolio_mu) {
+            extra.insert("mean_portfolio_mu".to_string(), m);
+        }
+        if let Some(m) = mean(&self.portfolio_sigma) {
+            extra.insert("mean_portfolio_sigma".to_string(), m);
         }
         let diagnostics = Diagnostics {
             mean_effective_beam_width: mean(&self.effective_beam_width),

@@ -32,6 +32,9 @@ pub struct CostRow {
     pub effective_beam_width: Option<f64>,
     /// Mean portfolio effective size `1 / sum w^2` (PBS).
     pub portfolio_size: Option<f64>,
+    /// Mean candidate mean and standard deviation of PBS's portfolio problems (their ratio is
+    /// how strongly `delta` weighs risk against return).
+    pub portfolio_mu_sigma: Option<(f64, f64)>,
     /// Solver failures over all episodes.
     pub solver_failures: u64,
     /// Model's predicted discounted return of the executed plan vs the realised discounted
@@ -92,6 +95,9 @@ fn row(dataset: &str, variant: &str, recs: &[&EpisodeRecord]) -> CostRow {
                 .get("mean_portfolio_effective_size")
                 .copied()
         }),
+        portfolio_mu_sigma: avg(&|r| r.diagnostics.extra.get("mean_portfolio_mu").copied()).zip(
+            avg(&|r| r.diagnostics.extra.get("mean_portfolio_sigma").copied()),
+        ),
         solver_failures: recs.iter().map(|r| r.diagnostics.solver_failures).sum(),
         prediction: prediction(recs),
     }
@@ -158,7 +164,8 @@ pub fn markdown(rows: &[CostRow]) -> String {
     }
     let mut s = String::from(
         "Mean time per planning step (ms) by component, mean effective beam width (distinct \
-         kept sequences), PBS's portfolio effective size (1 / sum w^2), solver failures, and the \
+         kept sequences), PBS's portfolio effective size (1 / sum w^2) and the mean mu and sigma of its \
+         candidates, solver failures, and the \
          model's predicted discounted return of the executed plan against the realised \
          discounted return-to-go (steps whose return-to-go is cut by at most gamma^300).\n\n",
     );
@@ -166,8 +173,10 @@ pub fn markdown(rows: &[CostRow]) -> String {
     for n in &names {
         let _ = write!(s, " {n} |");
     }
-    s.push_str(" eff. width | portfolio size | solver failures | predicted | realised | corr |\n|");
-    for _ in 0..(4 + names.len() + 6) {
+    s.push_str(
+        " eff. width | portfolio size | PBS mu | PBS sigma | solver failures | predicted | realised | corr |\n|",
+    );
+    for _ in 0..(4 + names.len() + 8) {
         s.push_str("---|");
     }
     s.push('\n');
@@ -192,11 +201,14 @@ pub fn markdown(rows: &[CostRow]) -> String {
             Some((p, g, c, _)) => (format!("{p:.1}"), format!("{g:.1}"), opt(Some(c), 2)),
             None => Default::default(),
         };
+        let (mu, sigma) = r.portfolio_mu_sigma.unzip();
         let _ = writeln!(
             s,
-            " {} | {} | {} | {pred} | {real} | {corr} |",
+            " {} | {} | {} | {} | {} | {pred} | {real} | {corr} |",
             opt(r.effective_beam_width, 1),
             opt(r.portfolio_size, 1),
+            opt(mu, 1),
+            opt(sigma, 1),
             r.solver_failures
         );
     }
@@ -219,6 +231,10 @@ pub fn csv(rows: &[CostRow]) -> String {
         }
         if let Some(p) = r.portfolio_size {
             put("portfolio_effective_size", p);
+        }
+        if let Some((mu, sigma)) = r.portfolio_mu_sigma {
+            put("portfolio_mu", mu);
+            put("portfolio_sigma", sigma);
         }
         put("solver_failures", r.solver_failures as f64);
         if let Some((p, g, c, n)) = r.prediction {
