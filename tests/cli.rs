@@ -309,12 +309,17 @@ fn shards_merge_into_the_whole_experiment() {
     ids.dedup();
     assert_eq!(ids.len(), 4);
     // The same episodes as one unsharded run with two at once (so other ONNX Runtime thread
-    // counts on machines with several cores): identical apart from timings.
+    // counts on machines with several cores): identical apart from timings and the recorded
+    // thread count.
     let full = config(&dir, "full", "");
     let out = pbs(&["run", full.to_str().unwrap(), "--threads", "2"]);
     assert!(out.status.success(), "{}", text(&out));
     let strip = |mut r: serde_json::Value| {
         r.as_object_mut().unwrap().remove("timing");
+        r["provenance"]["versions"]
+            .as_object_mut()
+            .unwrap()
+            .remove("onnxruntime_intra_threads");
         r
     };
     for (x, y) in all.into_iter().zip(records(&dir.join("full"))) {
