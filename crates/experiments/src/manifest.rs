@@ -7,11 +7,16 @@ use serde_json::json;
 
 use crate::config::Experiment;
 use crate::error::ExperimentError;
+use crate::plan::RunSpec;
 
 /// Writes `<output>/manifest.json` atomically (temp file + rename), so concurrent shards
-/// sharing an output directory never leave a half-written manifest.
+/// sharing an output directory never leave a half-written manifest. `runs` (the whole plan, not
+/// one shard's part) is recorded as `runs: {run_id: {variant, swept}}`, so a report labels a
+/// record by this experiment's variant even when the record was made by another experiment
+/// under another label (run ids ignore labels).
 pub fn write_manifest(
     exp: &Experiment,
+    runs: &[RunSpec],
     config_hash: &str,
     commit: &str,
     versions: &BTreeMap<String, String>,
@@ -32,6 +37,15 @@ pub fn write_manifest(
             })
         })
         .collect();
+    let labels: BTreeMap<&str, serde_json::Value> = runs
+        .iter()
+        .map(|r| {
+            (
+                r.run_id.as_str(),
+                json!({"variant": r.variant, "swept": r.swept}),
+            )
+        })
+        .collect();
     let manifest = json!({
         "experiment": exp.name,
         "config_file": exp.file,
@@ -42,6 +56,7 @@ pub fn write_manifest(
         "seeds": exp.seeds,
         "envs": envs,
         "decoders": decoders,
+        "runs": labels,
         "report": {
             "baseline": exp.report.baseline,
             "bootstrap_samples": exp.report.bootstrap_samples,

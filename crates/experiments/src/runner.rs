@@ -63,14 +63,14 @@ pub fn run(
     let all = expand(exp);
     let hash = config_hash(&exp.name, &all);
     let shard = options.shard.unwrap_or(Shard::ALL);
+    let _lock = lock_shard(&exp.output, &shard)?;
+    let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
+    let versions = versions(runner.versions());
+    write_manifest(exp, &all, &hash, &commit, &versions)?;
     let mine: Vec<RunSpec> = all
         .into_iter()
         .filter(|r| shard.contains(&r.run_id))
         .collect();
-    let _lock = lock_shard(&exp.output, &shard)?;
-    let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
-    let versions = versions(runner.versions());
-    write_manifest(exp, &hash, &commit, &versions)?;
 
     let done = read_all(&exp.output)?;
     let mut pending: Vec<&RunSpec> = mine

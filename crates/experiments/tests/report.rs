@@ -287,3 +287,49 @@ fn records_of_one_dataset_from_two_models_are_refused() {
     );
     assert!(msg.contains("recalibrated (1 episodes)"), "{msg}");
 }
+
+#[test]
+fn copied_records_take_this_experiments_labels() {
+    // Experiment A sweeps PBS (labels like `pbs[alpha=0.25,delta=0.1]`); experiment B fixes
+    // the same parameters under the plain label `pbs`, so its runs have A's run ids. Records
+    // copied from A into B's output are skipped by B's runner and must report under B's label.
+    let dir = scratch("rep-relabel");
+    let a = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let opts = RunOptions {
+        progress: Progress::Hidden,
+        ..RunOptions::default()
+    };
+    experiments::run(&a, &SyntheticRunner, &opts).unwrap();
+    let fixed = BASE
+        .replace("output = \"out\"", "output = \"out-b\"")
+        .replace("name = \"demo\"", "name = \"demo-b\"")
+        .replace("delta = 1.0\nalpha = 0.5", "delta = 0.1\nalpha = 0.25")
+        .replace(
+            "[sweep]\npbs.delta = [0.1, 1.0, 10.0]\npbs.alpha = [0.25, 0.75]\n",
+            "",
+        );
+    std::fs::write(dir.join("b.toml"), fixed).unwrap();
+    let b = experiments::load(&dir.join("b.toml"), validators()).unwrap();
+    let records_b = b.output.join("records");
+    std::fs::create_dir_all(&records_b).unwrap();
+    for f in std::fs::read_dir(a.output.join("records")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, records_b.join(f.file_name().unwrap())).unwrap();
+    }
+    let summary = experiments::run(&b, &SyntheticRunner, &opts).unwrap();
+    assert_eq!(summary.completed, 0, "every run of B was made by A");
+    let set = experiments::report::load_results(&b.output).unwrap();
+    let pbs = set.returns("hopper-medium", "pbs");
+    assert_eq!(
+        pbs.len(),
+        3,
+        "A's delta 0.1 / alpha 0.25 cell reports as B's pbs"
+    );
+    let column = set.columns.iter().find(|c| c.label == "pbs").unwrap();
+    assert!(column.swept.is_empty(), "{column:?}");
+    // A's other cells are not in B's plan and keep A's labels.
+    assert!(set
+        .columns
+        .iter()
+        .any(|c| c.label == "pbs[alpha=0.75,delta=10.0]"));
+}

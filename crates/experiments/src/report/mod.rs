@@ -81,8 +81,14 @@ pub struct ResultSet {
 
 impl ResultSet {
     /// Arranges `records`; `manifest` (if any) gives the config's order of rows and columns,
-    /// anything else is sorted by name.
-    pub fn new(records: Vec<EpisodeRecord>, manifest: Option<&serde_json::Value>) -> Self {
+    /// anything else is sorted by name. A record whose run id is in the manifest's plan takes
+    /// that plan's variant label and swept values, whatever experiment wrote it.
+    pub fn new(mut records: Vec<EpisodeRecord>, manifest: Option<&serde_json::Value>) -> Self {
+        if let Some(runs) = manifest.and_then(|m| m["runs"].as_object()) {
+            for r in &mut records {
+                relabel(r, runs.get(&r.run_id));
+            }
+        }
         let mut datasets: Vec<String> = Vec::new();
         let mut order: Vec<String> = Vec::new();
         if let Some(m) = manifest {
@@ -171,6 +177,24 @@ impl ResultSet {
                 .or(self.columns.first())
                 .ok_or_else(|| ExperimentError::Report("no records".into())),
         }
+    }
+}
+
+/// Gives `record` the variant label and swept values its run has in the manifest's plan.
+fn relabel(record: &mut EpisodeRecord, planned: Option<&serde_json::Value>) {
+    let Some(label) = planned.and_then(|p| p["variant"].as_str()) else {
+        return;
+    };
+    if record.variant == label {
+        return;
+    }
+    let swept = planned
+        .map(|p| p["swept"].clone())
+        .and_then(|s| serde_json::from_value(s).ok());
+    tracing::debug!(run_id = %record.run_id, from = %record.variant, to = %label, "relabelled record");
+    record.variant = label.to_string();
+    if let Some(swept) = swept {
+        record.swept = swept;
     }
 }
 
