@@ -38,37 +38,12 @@ fn hopper_test_model() -> &'static Path {
     DIR.get_or_init(|| make_test_model("hopper", 11, 3))
 }
 
-/// A random 2-layer TT with `k` observation and `m` action dimensions under target/.
+/// A random 2-layer, 64-wide TT with `k` observation and `m` action dimensions under target/.
 fn make_test_model(tag: &str, k: usize, m: usize) -> PathBuf {
-    // Keyed by the exporter's sources, so a change of the exported format regenerates it.
-    let mut h = std::collections::hash_map::DefaultHasher::new();
-    for f in ["export.py", "make_test_model.py", "model.py"] {
-        let src = std::fs::read(Path::new(ROOT).join("models/tt").join(f)).unwrap();
-        std::hash::Hash::hash(&src, &mut h);
-    }
-    let key = std::hash::Hasher::finish(&h);
-    let dir = Path::new(ROOT).join(format!("target/test-models/cli-{tag}-k{k}-m{m}-{key:016x}"));
-    if !dir.join("model.json").exists() {
-        let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON (set by scripts/setup.sh)");
-        let status = Command::new(py)
-            .current_dir(ROOT)
-            .env("PYTHONPATH", "models")
-            .args(["-m", "tt.make_test_model", "--out"])
-            .arg(&dir)
-            .args([
-                "--observation-dim",
-                &k.to_string(),
-                "--action-dim",
-                &m.to_string(),
-            ])
-            .args([
-                "--layers", "2", "--heads", "2", "--embd", "64", "--seed", "0",
-            ])
-            .status()
-            .expect("run tt.make_test_model");
-        assert!(status.success(), "tt.make_test_model failed");
-    }
-    dir
+    let base = Path::new(ROOT).join(format!("target/test-models/cli-{tag}"));
+    tt_model::testing::RandomTtModel::new(k, m)
+        .make_in(&base)
+        .expect("tt.make_test_model")
 }
 
 /// A fresh scratch directory under target/ for one test.

@@ -11,38 +11,14 @@ use tt_model::{Discretizer, OnnxModel, OnnxOptions, SequenceModel, Token, Uncach
 /// A small model (K = 3, M = 2, D = 7, V = 10, 2 layers, 2 heads, 32 wide).
 fn small_model() -> &'static Path {
     static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(make_small_model)
-}
-
-fn make_small_model() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("decoders-small-{}", std::process::id()));
-    let py = std::env::var("PBS_PYTHON").expect("PBS_PYTHON is set by .cargo/config.toml");
-    let out = std::process::Command::new(py)
-        .current_dir(&root)
-        .env("PYTHONPATH", "models")
-        .args(["-m", "tt.make_test_model", "--out"])
-        .arg(&dir)
-        .args([
-            "--observation-dim",
-            "3",
-            "--action-dim",
-            "2",
-            "--vocab",
-            "10",
-        ])
-        .args([
-            "--layers", "2", "--heads", "2", "--embd", "32", "--seed", "5",
-        ])
-        .output()
-        .expect("run tt.make_test_model");
-    assert!(
-        out.status.success(),
-        "tt.make_test_model: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    dir
+    DIR.get_or_init(|| {
+        tt_model::testing::RandomTtModel::new(3, 2)
+            .vocab(10)
+            .size(2, 2, 32)
+            .seed(5)
+            .make_in(Path::new(env!("CARGO_TARGET_TMPDIR")))
+            .expect("tt.make_test_model")
+    })
 }
 
 fn options() -> OnnxOptions {

@@ -6,6 +6,13 @@
 //! decoder returns. The model keeps each beam's full history and evaluates the logit function
 //! on TT's cropped window, so cropping is honoured by construction (there is no cache to get
 //! wrong), and it counts its calls so tests can check how a decoder drives it.
+//!
+//! [`RandomTtModel`] is the other kind: a randomly initialised TT exported to ONNX by the
+//! project's exporter, for tests that need the real model path (ONNX Runtime, the KV cache).
+
+mod random;
+
+pub use random::{RandomTtModel, TestModelError};
 
 use crate::{Layout, Logits, ModelError, SequenceModel, Token};
 use ndarray::Array2;

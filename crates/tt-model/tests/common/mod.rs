@@ -22,56 +22,17 @@ fn python() -> Command {
     c
 }
 
-/// Runs `python -m tt.make_test_model` into `dir` with the given extra arguments.
-pub fn make_model(dir: &Path, args: &[&str]) {
-    let out = python()
-        .args(["-m", "tt.make_test_model", "--out"])
-        .arg(dir)
-        .args(args)
-        .output()
-        .expect("run tt.make_test_model");
-    assert!(
-        out.status.success(),
-        "tt.make_test_model failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
 /// A small model (K=3, M=2, D=7, V=10, 2 layers, 2 heads, 32 wide), made once and reused while
-/// the exporter's sources are unchanged (the directory name is keyed on them; `model.json` is
-/// written last by the exporter, so its presence means a complete export).
+/// the exporter's sources are unchanged.
 pub fn small_model() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let args = [
-            "--observation-dim",
-            "3",
-            "--action-dim",
-            "2",
-            "--vocab",
-            "10",
-            "--layers",
-            "2",
-            "--heads",
-            "2",
-            "--embd",
-            "32",
-            "--seed",
-            "3",
-        ];
-        let mut hasher = std::collections::hash_map::DefaultHasher::new();
-        for f in ["model.py", "export.py", "make_test_model.py"] {
-            let src =
-                std::fs::read(repo_root().join("models/tt").join(f)).expect("models/tt sources");
-            std::hash::Hash::hash(&src, &mut hasher);
-        }
-        std::hash::Hash::hash(&args, &mut hasher);
-        let key = std::hash::Hasher::finish(&hasher);
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-small-{key:016x}"));
-        if !dir.join("model.json").exists() {
-            make_model(&dir, &args);
-        }
-        dir
+        tt_model::testing::RandomTtModel::new(3, 2)
+            .vocab(10)
+            .size(2, 2, 32)
+            .seed(3)
+            .make_in(Path::new(env!("CARGO_TARGET_TMPDIR")))
+            .expect("tt.make_test_model")
     })
 }
 
