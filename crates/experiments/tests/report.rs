@@ -181,7 +181,7 @@ fn plots_of_a_swept_run_are_valid_svg() {
     }
     assert_valid_svg(
         &plots.join("ablation-pbs-delta.svg"),
-        &["log10(delta)", "alpha=0.25"],
+        &["log10(delta)", "alpha=0.25", "beam (baseline)"],
     );
     assert_valid_svg(&plots.join("ablation-pbs-alpha.svg"), &["delta=0.1"]);
     assert_valid_svg(&plots.join("beam-width.svg"), &["effective beam width"]);

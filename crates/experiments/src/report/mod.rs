@@ -275,6 +275,6 @@ pub fn write_report(
     let rows = cost_rows(&set);
     put("costs.md", costs::markdown(&rows))?;
     put("costs.csv", costs::csv(&rows))?;
-    files.extend(write_plots(&set, &out.join("plots"))?);
+    files.extend(write_plots(&set, &baseline, &out.join("plots"))?);
     Ok(files)
 }

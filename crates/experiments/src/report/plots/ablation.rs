@@ -38,8 +38,19 @@ fn as_f64(v: &toml::Value) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-pub(super) fn ablation(set: &ResultSet, decoder: &str, key: &str, path: &Path) -> PlotResult {
+pub(super) fn ablation(
+    set: &ResultSet,
+    decoder: &str,
+    key: &str,
+    baseline: &str,
+    path: &Path,
+) -> PlotResult {
     let t = table1(set);
+    let reference = set
+        .columns
+        .iter()
+        .position(|c| c.label == baseline && c.decoder != decoder)
+        .and_then(|j| t.average[j]);
     // One curve per combination of the other swept keys.
     let mut curves: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
     for (j, c) in set.columns.iter().enumerate() {
@@ -69,7 +80,12 @@ pub(super) fn ablation(set: &ResultSet, decoder: &str, key: &str, path: &Path) -
     );
     let log = xmin > 0.0 && xmax / xmin >= 10.0;
     let tx = |x: f64| if log { x.log10() } else { x };
-    let ys: Vec<f64> = curves.values().flatten().map(|p| p.1).collect();
+    let ys: Vec<f64> = curves
+        .values()
+        .flatten()
+        .map(|p| p.1)
+        .chain(reference)
+        .collect();
     let (x0, x1) = padded(tx(xmin), tx(xmax));
     let (y0, y1) = padded(
         ys.iter().copied().fold(f64::INFINITY, f64::min),
@@ -105,6 +121,13 @@ pub(super) fn ablation(set: &ResultSet, decoder: &str, key: &str, path: &Path) -
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
         chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, col.filled())))?;
+    }
+    if let Some(y) = reference {
+        let style = BLACK.stroke_width(3);
+        chart
+            .draw_series(LineSeries::new([(x0, y), (x1, y)], style))?
+            .label(format!("{baseline} (baseline)"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
     }
     chart
         .configure_series_labels()

@@ -20,8 +20,13 @@ type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
 const SIZE: (u32, u32) = (900, 540);
 
-/// Writes every plot the records support into `dir`; returns the files.
-pub fn write_plots(set: &ResultSet, dir: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+/// Writes every plot the records support into `dir`; returns the files. Ablation plots draw the
+/// `baseline` column's average as a horizontal reference line.
+pub fn write_plots(
+    set: &ResultSet,
+    baseline: &str,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, ExperimentError> {
     std::fs::create_dir_all(dir).map_err(|source| ExperimentError::Write {
         path: dir.to_path_buf(),
         source,
@@ -40,7 +45,7 @@ pub fn write_plots(set: &ResultSet, dir: &Path) -> Result<Vec<PathBuf>, Experime
     for (decoder, key) in ablation_keys(set) {
         emit(
             format!("ablation-{decoder}-{}.svg", key.replace('.', "_")),
-            &|p| ablation(set, &decoder, &key, p),
+            &|p| ablation(set, &decoder, &key, baseline, p),
         )?;
     }
     if set
