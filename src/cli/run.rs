@@ -15,6 +15,10 @@ pub struct RunArgs {
     /// Run only shard `i` of `n` (e.g. `0/4`).
     #[arg(long)]
     shard: Option<Shard>,
+    /// Run only this dataset row (an `env.dataset` label; repeat for several), e.g. to finish
+    /// one row's seeds first.
+    #[arg(long = "dataset", value_name = "LABEL")]
+    datasets: Vec<String>,
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
     threads: Option<std::num::NonZeroUsize>,
@@ -32,6 +36,9 @@ pub struct DryRunArgs {
     /// List only shard `i` of `n`.
     #[arg(long)]
     shard: Option<Shard>,
+    /// List only this dataset row (repeatable).
+    #[arg(long = "dataset", value_name = "LABEL")]
+    datasets: Vec<String>,
 }
 
 /// Validates the config, then runs every unfinished episode and prints what was done.
@@ -51,6 +58,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             shard: args.shard,
             threads: Some(threads),
             progress: Progress::Auto,
+            datasets: args.datasets,
         },
     )
     .with_context(|| format!("running {}", args.config.display()))?;
@@ -74,6 +82,9 @@ fn intra_threads(episodes: usize) -> usize {
 /// Validates the config and prints the runs it expands to.
 pub fn dry_run(args: DryRunArgs) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config)?;
-    print!("{}", experiments::dry_run(&exp, args.shard)?);
+    print!(
+        "{}",
+        experiments::dry_run(&exp, args.shard, &args.datasets)?
+    );
     Ok(())
 }

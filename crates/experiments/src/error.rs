@@ -116,6 +116,16 @@ pub enum ExperimentError {
         /// What is wrong.
         reason: String,
     },
+    /// `--dataset` named a row the experiment does not have.
+    #[error("{config}: no [[env]] has dataset {given:?}; its datasets: {known}")]
+    UnknownDataset {
+        /// The experiment file.
+        config: PathBuf,
+        /// The label given.
+        given: String,
+        /// The experiment's dataset labels, comma-separated.
+        known: String,
+    },
     /// Writing an output file (manifest, report, script) failed.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -127,7 +137,8 @@ pub enum ExperimentError {
     /// Another process is already running this shard into this output directory.
     #[error(
         "another `run` already holds {lock} (shard {shard} of {output}); wait for it or stop it \
-         — two processes would play the same episodes twice"
+         — two processes would play the same episodes twice (other shards or `--dataset` rows \
+         can run beside it)"
     )]
     Busy {
         /// The output directory.

@@ -9,7 +9,7 @@
 //!
 //! # Calls a command line makes
 //! - `load(path, Validators { decoders, models })` -> [`Experiment`] (all config errors here)
-//! - `dry_run(&exp, shard)` -> the listing; `run(&exp, &runner, &RunOptions)` -> [`RunSummary`]
+//! - `dry_run(&exp, shard, datasets)` -> the listing; `run(&exp, &runner, &RunOptions)` -> [`RunSummary`]
 //! - [`slurm::write_slurm_script`] with [`slurm::SlurmOptions::for_experiment`]
 //! - [`merge::merge`]`(inputs, output)`; [`report::write_report`]`(results, out, &options)`
 //!   with [`report::ReportOptions::from_manifest`]

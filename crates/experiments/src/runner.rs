@@ -37,6 +37,9 @@ pub struct RunOptions {
     pub shard: Option<Shard>,
     /// Overrides the config's `threads`.
     pub threads: Option<usize>,
+    /// Only runs of these dataset rows (`env.dataset` labels); empty = every row. The manifest
+    /// still describes the whole experiment.
+    pub datasets: Vec<String>,
     /// Progress bars.
     pub progress: Progress,
 }
@@ -60,16 +63,17 @@ pub fn run(
     runner: &dyn EpisodeRunner,
     options: &RunOptions,
 ) -> Result<RunSummary, ExperimentError> {
+    check_datasets(exp, &options.datasets)?;
     let all = expand(exp);
     let hash = config_hash(&exp.name, &all);
     let shard = options.shard.unwrap_or(Shard::ALL);
-    let _lock = lock_shard(&exp.output, &shard)?;
+    let _locks = lock_shard(exp, &shard, &options.datasets)?;
     let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
     let versions = versions(runner.versions());
     write_manifest(exp, &all, &hash, &commit, &versions)?;
     let mine: Vec<RunSpec> = all
         .into_iter()
-        .filter(|r| shard.contains(&r.run_id))
+        .filter(|r| shard.contains(&r.run_id) && selected(&options.datasets, &r.dataset))
         .collect();
 
     let done = read_all(&exp.output)?;
@@ -220,13 +224,21 @@ fn progress_bar(mode: Progress, total: u64, done: u64) -> ProgressBar {
 }
 
 /// One line per run for `--dry-run`: what the config expands to and what is already done.
-pub fn dry_run(exp: &Experiment, shard: Option<Shard>) -> Result<String, ExperimentError> {
+pub fn dry_run(
+    exp: &Experiment,
+    shard: Option<Shard>,
+    datasets: &[String],
+) -> Result<String, ExperimentError> {
+    check_datasets(exp, datasets)?;
     let shard = shard.unwrap_or(Shard::ALL);
     let done = read_all(&exp.output)?;
     let mut out = String::new();
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     out.push_str("run_id                    shard  status   env                dataset                      decoder                          seed\n");
-    for r in expand(exp).iter().filter(|r| shard.contains(&r.run_id)) {
+    for r in expand(exp)
+        .iter()
+        .filter(|r| shard.contains(&r.run_id) && selected(datasets, &r.dataset))
+    {
         let status = if done.contains_key(&r.run_id) {
             "done"
         } else {
@@ -249,31 +261,72 @@ pub fn dry_run(exp: &Experiment, shard: Option<Shard>) -> Result<String, Experim
     Ok(out)
 }
 
-/// Takes `OUTPUT/.lock-SHARD` for the life of the returned file (the OS releases it when the
-/// process ends, however it ends), so a second `run` of the same shard refuses to start.
-fn lock_shard(output: &std::path::Path, shard: &Shard) -> Result<std::fs::File, ExperimentError> {
+/// Whether `dataset` is in the selection (an empty selection holds every dataset).
+fn selected(datasets: &[String], dataset: &str) -> bool {
+    datasets.is_empty() || datasets.iter().any(|d| d == dataset)
+}
+
+/// Refuses a selected dataset label that no `[[env]]` of `exp` has.
+fn check_datasets(exp: &Experiment, datasets: &[String]) -> Result<(), ExperimentError> {
+    for d in datasets {
+        if !exp.envs.iter().any(|e| &e.dataset == d) {
+            let known: Vec<&str> = exp.envs.iter().map(|e| e.dataset.as_str()).collect();
+            return Err(ExperimentError::UnknownDataset {
+                config: exp.file.clone(),
+                given: d.clone(),
+                known: known.join(", "),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Takes `OUTPUT/.lock-SHARD-DATASET` for every dataset row the invocation runs (all rows when
+/// `datasets` is empty), for the life of the returned files (the OS releases them when the
+/// process ends, however it ends): a second `run` that would play any of the same episodes
+/// refuses to start, while runs of other shards or other rows go side by side.
+fn lock_shard(
+    exp: &Experiment,
+    shard: &Shard,
+    datasets: &[String],
+) -> Result<Vec<std::fs::File>, ExperimentError> {
+    let output = &exp.output;
     std::fs::create_dir_all(output).map_err(|source| ExperimentError::Write {
         path: output.to_path_buf(),
         source,
     })?;
-    let path = output.join(format!(".lock-{}", shard.tag()));
-    let write_err = |source| ExperimentError::Write {
-        path: path.clone(),
-        source,
-    };
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .map_err(write_err)?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(ExperimentError::Busy {
-            output: output.to_path_buf(),
-            shard: shard.to_string(),
-            lock: path,
-        }),
-        Err(std::fs::TryLockError::Error(e)) => Err(write_err(e)),
+    let mut rows: Vec<&str> = exp
+        .envs
+        .iter()
+        .map(|e| e.dataset.as_str())
+        .filter(|d| selected(datasets, d))
+        .collect();
+    rows.sort_unstable();
+    rows.dedup();
+    let mut held = Vec::with_capacity(rows.len());
+    for row in rows {
+        let path = output.join(format!(".lock-{}-{row}", shard.tag()));
+        let write_err = |source| ExperimentError::Write {
+            path: path.clone(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(write_err)?;
+        match file.try_lock() {
+            Ok(()) => held.push(file),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(ExperimentError::Busy {
+                    output: output.to_path_buf(),
+                    shard: shard.to_string(),
+                    lock: path,
+                })
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(write_err(e)),
+        }
     }
+    Ok(held)
 }

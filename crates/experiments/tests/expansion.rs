@@ -76,7 +76,7 @@ fn run_ids_ignore_formatting_but_not_content() {
 fn dry_run_lists_every_run() {
     let dir = scratch("dry");
     let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
-    let text = experiments::dry_run(&exp, None).unwrap();
+    let text = experiments::dry_run(&exp, None, &[]).unwrap();
     for r in experiments::expand(&exp) {
         assert!(text.contains(&r.run_id), "missing {}", r.run_id);
     }
@@ -85,7 +85,7 @@ fn dry_run_lists_every_run() {
         "{text}"
     );
     let shard: experiments::Shard = "1/3".parse().unwrap();
-    let text = experiments::dry_run(&exp, Some(shard)).unwrap();
+    let text = experiments::dry_run(&exp, Some(shard), &[]).unwrap();
     let listed = text.lines().filter(|l| l.contains(" pending ")).count();
     let expected = experiments::expand(&exp)
         .iter()

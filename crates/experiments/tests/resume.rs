@@ -230,7 +230,8 @@ fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
     std::fs::create_dir_all(&exp.output).unwrap();
     // What the first process holds (the lock is per open file, so this handle conflicts with
     // the one `run` opens even inside one process).
-    let held = std::fs::File::create(exp.output.join(".lock-shard-0-of-1")).unwrap();
+    let held =
+        std::fs::File::create(exp.output.join(".lock-shard-0-of-1-halfcheetah-medium")).unwrap();
     held.lock().unwrap();
     let err = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap_err();
     assert!(
@@ -247,7 +248,52 @@ fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
         ..quiet()
     };
     assert!(experiments::run(&exp, &SyntheticRunner, &other).is_ok());
+    // Nor is another dataset row of the same shard.
+    let hopper = RunOptions {
+        datasets: vec!["hopper-medium".into()],
+        ..quiet()
+    };
+    let s = experiments::run(&exp, &SyntheticRunner, &hopper).unwrap();
+    assert_eq!(s.total, 21, "one row: 7 variants x 3 seeds");
     drop(held);
     let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
     assert_eq!(s.total, 42);
+}
+
+#[test]
+fn a_dataset_selection_runs_one_row_and_refuses_unknown_labels() {
+    let dir = scratch("select");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let only = RunOptions {
+        datasets: vec!["halfcheetah-medium".into()],
+        ..quiet()
+    };
+    let s = experiments::run(&exp, &SyntheticRunner, &only).unwrap();
+    assert_eq!((s.total, s.completed), (21, 21));
+    let records = experiments::store::read_all(&exp.output).unwrap();
+    assert!(records
+        .values()
+        .all(|r| r.record.dataset == "halfcheetah-medium"));
+    // The manifest still plans every row, and the listing shows the rest pending.
+    let manifest = std::fs::read_to_string(exp.output.join("manifest.json")).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+    assert_eq!(m["runs"].as_object().unwrap().len(), 42);
+    let listing = experiments::dry_run(&exp, None, &[]).unwrap();
+    assert!(
+        listing.contains("42 runs in shard 0/1: 21 pending, 21 done"),
+        "{listing}"
+    );
+
+    let bad = RunOptions {
+        datasets: vec!["walker2d-medium".into()],
+        ..quiet()
+    };
+    let err = experiments::run(&exp, &SyntheticRunner, &bad).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("no [[env]] has dataset \"walker2d-medium\"")
+            && msg.contains("halfcheetah-medium, hopper-medium"),
+        "{msg}"
+    );
+    assert!(experiments::dry_run(&exp, None, &["nope".into()]).is_err());
 }

@@ -43,6 +43,7 @@ fn run(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
                 shard,
                 threads,
                 progress: Progress::Auto,
+                datasets: Vec::new(),
             };
             let s = experiments::run(&exp, &SyntheticRunner, &options)?;
             println!(
@@ -53,7 +54,7 @@ fn run(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
         "dry-run" => {
             let exp = experiments::load(&PathBuf::from(arg(1)?), validators())?;
             let shard = flag(args, "--shard").map(str::parse::<Shard>).transpose()?;
-            print!("{}", experiments::dry_run(&exp, shard)?);
+            print!("{}", experiments::dry_run(&exp, shard, &[])?);
         }
         "merge" => {
             let inputs: Vec<PathBuf> = args[2..].iter().map(PathBuf::from).collect();
