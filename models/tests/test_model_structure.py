@@ -64,3 +64,39 @@ def test_offsets_and_stop_token():
     raw = torch.tensor([[0, 9, 10, 1, 2, 3, 4, 5, 10]])
     expect = [0, 19, 70, 31, 42, 53, 64, 5, 70]
     assert model.offset_tokens(raw).tolist() == [expect]
+
+
+def test_fused_training_attention_matches_the_explicit_path():
+    """With attention dropout 0, training mode runs torch's scaled_dot_product_attention; with
+    every dropout at 0 its logits and gradients must equal the explicit masked-softmax path that
+    evaluation and the ONNX export use (TT's attention)."""
+    torch.manual_seed(0)
+    cfg = GPTConfig(vocab_size=10, observation_dim=3, action_dim=2, block_size=69, n_layer=2,
+                    embd_pdrop=0.0, resid_pdrop=0.0, attn_pdrop=0.0)
+    model = GPT(cfg)
+    tokens = torch.randint(0, 10, (3, 40))
+    grads = []
+    for train in (True, False):
+        model.train(train)
+        model.zero_grad()
+        logits = model(tokens)
+        logits.square().mean().backward()
+        grads.append((logits.detach(), model.blocks[0].attn.query.weight.grad.clone()))
+    (fused, g_fused), (explicit, g_explicit) = grads
+    assert torch.allclose(fused, explicit, atol=1e-5, rtol=1e-5)
+    assert torch.allclose(g_fused, g_explicit, atol=1e-6, rtol=1e-4)
+
+
+def test_attention_dropout_keeps_the_explicit_path():
+    """TT's settings (attention dropout 0.1) train through the explicit path, so the random
+    stream, and with it a `cpu`-preset run, is what it was before the fused path existed."""
+    cfg = GPTConfig(vocab_size=10, observation_dim=3, action_dim=2, block_size=69, n_layer=1)
+    model = GPT(cfg).train()
+    calls = []
+    orig = torch.nn.functional.scaled_dot_product_attention
+    try:
+        torch.nn.functional.scaled_dot_product_attention = lambda *a, **k: calls.append(1) or orig(*a, **k)
+        model(torch.randint(0, 10, (2, 20)))
+    finally:
+        torch.nn.functional.scaled_dot_product_attention = orig
+    assert calls == []

@@ -45,6 +45,17 @@ def test_checkpoint_with_other_settings_is_refused(synthetic_dataset, tmp_path):
         Trainer(synthetic_dataset, tmp_path, replace(TINY, lr=1e-3))
 
 
+def test_checkpoint_from_before_a_new_setting_resumes(synthetic_dataset, tmp_path):
+    """A setting added later (attn_dropout) is read as its default from an older checkpoint."""
+    Trainer(synthetic_dataset, tmp_path, TINY).run(stop_after=1)
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del ck["train_config"]["attn_dropout"]
+    torch.save(ck, tmp_path / "checkpoint.pt")
+    assert Trainer(synthetic_dataset, tmp_path, TINY).step == 1
+    with pytest.raises(RuntimeError, match="other settings"):
+        Trainer(synthetic_dataset, tmp_path, replace(TINY, attn_dropout=0.0))
+
+
 def test_schedule_warmup_cosine_floor():
     cfg = TrainConfig(warmup_epochs=1, decay_epochs=5)
     lrs = [schedule(s, cfg, 10, 8) for s in range(80)]

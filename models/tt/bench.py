@@ -92,14 +92,14 @@ def main(argv=None) -> int:
         if not args.presets:
             return 0
     print(f"threads {torch.get_num_threads()}, device {args.device}, D = {args.obs_dim + args.act_dim + 2}")
-    print(f"{'preset':<8} {'layers x embd':>13} {'batch':>6} {'block':>6} {'s/step':>8} {'steps/run':>10} {'run (h)':>8}")
+    print(f"{'preset':<9}{'layers x embd':>13} {'batch':>6} {'block':>6} {'s/step':>8} {'steps/run':>10} {'run (h)':>8}")
     for name in args.presets:
         cfg = PRESETS[name]
         sec = step_seconds(name, args.obs_dim, args.act_dim, args.steps, args.device)
         block = cfg.seq_len * (args.obs_dim + args.act_dim + 2) - 1
         # the paper preset's step count depends on the dataset: shown for 1M windows (TT's rule: 50 epochs)
         steps = cfg.epochs * cfg.steps_per_epoch if cfg.epochs and cfg.steps_per_epoch else 50 * (10**6 // cfg.batch_size)
-        print(f"{name:<8} {f'{cfg.n_layer} x {cfg.n_embd}':>13} {cfg.batch_size:>6} {block:>6} {sec:>8.3f} {steps:>10} {steps * sec / 3600:>8.2f}")
+        print(f"{name:<9}{f'{cfg.n_layer} x {cfg.n_embd}':>13} {cfg.batch_size:>6} {block:>6} {sec:>8.3f} {steps:>10} {steps * sec / 3600:>8.2f}")
     return 0
 
 

@@ -87,6 +87,13 @@ class CausalSelfAttention(nn.Module):
         """Full-window attention; also returns keys and values [B, H, T, hd] for the cache."""
         b, t, c = x.shape
         k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
+        if self.training and self.attn_drop.p == 0.0:
+            # Without attention dropout, training uses PyTorch's fused kernel for the same
+            # attention (about twice as fast on CPU). The explicit path below stays for
+            # evaluation, the ONNX trace, and dropout (so TT's settings train exactly as before).
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=self.mask[:, :, :t, :t] != 0)
+            y = y.transpose(1, 2).contiguous().view(b, t, c)
+            return self.resid_drop(self.proj(y)), k, v
         att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(k.size(-1)))
         att = att.masked_fill(self.mask[:, :, :t, :t] == 0, float("-inf"))
         att = self.attn_drop(F.softmax(att, dim=-1))

@@ -50,6 +50,7 @@ class TrainConfig:
     n_embd: int = 128
     seq_len: int = 10  # transitions per training window; block_size = seq_len * D - 1
     dropout: float = 0.1
+    attn_dropout: float | None = None  # None: `dropout` (TT uses one rate for all three)
     action_weight: float = 5.0
     reward_weight: float = 1.0
     value_weight: float = 1.0
@@ -80,6 +81,15 @@ PRESETS = {
     "cpu": TrainConfig(
         n_layer=2, n_head=2, n_embd=64, batch_size=64, epochs=6, steps_per_epoch=250,
         decay_epochs=None, heldout_windows=1024,
+    ),
+    # The cpu sizes trained four times as long (24 epochs of 250 steps: 6000 steps, about 2
+    # passes over a 200k-transition dataset) without attention dropout, which lets training use
+    # the fused attention kernel: `python -m tt.bench` measured 0.38 s per step at D = 25 and
+    # 0.20 s at D = 16 on one idle core (0.70 s and 0.30 s with attention dropout); ~40 min and
+    # ~20 min a run. Embedding and residual dropout stay at TT's 0.1.
+    "cpu-long": TrainConfig(
+        n_layer=2, n_head=2, n_embd=64, batch_size=64, epochs=24, steps_per_epoch=250,
+        decay_epochs=None, heldout_windows=1024, attn_dropout=0.0,
     ),
 }
 
@@ -119,7 +129,7 @@ def model_config(cfg: TrainConfig, obs_dim: int, act_dim: int) -> GPTConfig:
     return GPTConfig(
         vocab_size=cfg.vocab_size, observation_dim=obs_dim, action_dim=act_dim, block_size=cfg.seq_len * d - 1,
         n_layer=cfg.n_layer, n_head=cfg.n_head, n_embd=cfg.n_embd, embd_pdrop=cfg.dropout,
-        resid_pdrop=cfg.dropout, attn_pdrop=cfg.dropout, action_weight=cfg.action_weight,
+        resid_pdrop=cfg.dropout, attn_pdrop=cfg.dropout if cfg.attn_dropout is None else cfg.attn_dropout, action_weight=cfg.action_weight,
         reward_weight=cfg.reward_weight, value_weight=cfg.value_weight,
     )
 
@@ -149,7 +159,9 @@ class Trainer:
         episodes = load_episodes(self.dataset)
         ckpt_path = self.out / "checkpoint.pt"
         self.ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False) if ckpt_path.exists() else None
-        if self.ckpt is not None and self.ckpt["train_config"] != asdict(cfg):
+        # fields added after a checkpoint was written take their defaults (the old behaviour)
+        saved = {**asdict(TrainConfig()), **self.ckpt["train_config"]} if self.ckpt is not None else None
+        if saved is not None and saved != asdict(cfg):
             raise TrainError(f"{ckpt_path} was made with other settings; use a fresh --out or the same settings")
         if self.ckpt is not None:
             self.disc = QuantileDiscretizer(np.asarray(self.ckpt["bin_edges"]).T)
