@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -284,12 +284,14 @@ fn check_datasets(exp: &Experiment, datasets: &[String]) -> Result<(), Experimen
 /// Takes `OUTPUT/.lock-SHARD-DATASET` for every dataset row the invocation runs (all rows when
 /// `datasets` is empty), for the life of the returned files (the OS releases them when the
 /// process ends, however it ends): a second `run` that would play any of the same episodes
-/// refuses to start, while runs of other shards or other rows go side by side.
+/// refuses to start, while runs of other shards or other rows go side by side. Shards of a
+/// different count overlap (`0/1` holds everything `1/2` holds), so a live lock of the same row
+/// with another count refuses the run too.
 fn lock_shard(
     exp: &Experiment,
     shard: &Shard,
     datasets: &[String],
-) -> Result<Vec<std::fs::File>, ExperimentError> {
+) -> Result<ShardLocks, ExperimentError> {
     let output = &exp.output;
     std::fs::create_dir_all(output).map_err(|source| ExperimentError::Write {
         path: output.to_path_buf(),
@@ -303,7 +305,7 @@ fn lock_shard(
         .collect();
     rows.sort_unstable();
     rows.dedup();
-    let mut held = Vec::with_capacity(rows.len());
+    let mut held = ShardLocks(Vec::with_capacity(rows.len()));
     for row in rows {
         let path = output.join(format!(".lock-{}-{row}", shard.tag()));
         let write_err = |source| ExperimentError::Write {
@@ -317,7 +319,7 @@ fn lock_shard(
             .open(&path)
             .map_err(write_err)?;
         match file.try_lock() {
-            Ok(()) => held.push(file),
+            Ok(()) => held.0.push(file),
             Err(std::fs::TryLockError::WouldBlock) => {
                 return Err(ExperimentError::Busy {
                     output: output.to_path_buf(),
@@ -327,6 +329,74 @@ fn lock_shard(
             }
             Err(std::fs::TryLockError::Error(e)) => return Err(write_err(e)),
         }
+        if let Some(lock) = live_lock_of_other_count(output, shard.count, row)? {
+            return Err(ExperimentError::Busy {
+                output: output.to_path_buf(),
+                shard: shard.to_string(),
+                lock,
+            });
+        }
     }
     Ok(held)
+}
+
+/// The shard locks a `run` holds. Dropping them unlocks explicitly: a child process forked
+/// meanwhile (git for the provenance, an episode worker) shares the open files until it execs,
+/// and a mere close would leave the lock held through that window.
+struct ShardLocks(Vec<std::fs::File>);
+
+impl Drop for ShardLocks {
+    fn drop(&mut self) {
+        for file in &self.0 {
+            let _ = file.unlock(); // the OS releases it at exit if this fails
+        }
+    }
+}
+
+/// A lock file of `row` for a shard count other than `count` that a live process holds.
+/// Probing takes the lock for an instant; a stale file (its process gone) is left in place.
+fn live_lock_of_other_count(
+    output: &Path,
+    count: u64,
+    row: &str,
+) -> Result<Option<PathBuf>, ExperimentError> {
+    let read_err = |source| ExperimentError::Write {
+        path: output.to_path_buf(),
+        source,
+    };
+    for entry in std::fs::read_dir(output).map_err(read_err)? {
+        let path = entry.map_err(read_err)?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+            continue;
+        };
+        let Some((other_count, other_row)) = name
+            .strip_prefix(".lock-shard-")
+            .and_then(|rest| rest.split_once("-of-"))
+            .and_then(|(_, rest)| rest.split_once('-'))
+        else {
+            continue;
+        };
+        if other_row != row || other_count.parse::<u64>().ok() == Some(count) {
+            continue;
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(|source| ExperimentError::Write {
+                path: path.clone(),
+                source,
+            })?;
+        match file.try_lock() {
+            // stale; unlock at once (not at close, which a forked child could delay)
+            Ok(()) => file.unlock().map_err(|source| ExperimentError::Write {
+                path: path.clone(),
+                source,
+            })?,
+            Err(std::fs::TryLockError::WouldBlock) => return Ok(Some(path)),
+            Err(std::fs::TryLockError::Error(source)) => {
+                return Err(ExperimentError::Write { path, source })
+            }
+        }
+    }
+    Ok(None)
 }

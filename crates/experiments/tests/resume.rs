@@ -242,22 +242,69 @@ fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
     assert!(experiments::store::read_all(&exp.output)
         .unwrap()
         .is_empty());
-    // Another shard is not blocked, and the shard runs once the lock is released.
-    let other = RunOptions {
-        shard: Some("1/2".parse().unwrap()),
-        ..quiet()
-    };
-    assert!(experiments::run(&exp, &SyntheticRunner, &other).is_ok());
-    // Nor is another dataset row of the same shard.
+    // Another dataset row of the same shard is not blocked, and the shard runs once the lock
+    // is released (shards of other counts: the next test).
     let hopper = RunOptions {
         datasets: vec!["hopper-medium".into()],
         ..quiet()
     };
     let s = experiments::run(&exp, &SyntheticRunner, &hopper).unwrap();
     assert_eq!(s.total, 21, "one row: 7 variants x 3 seeds");
-    drop(held);
+    held.unlock().unwrap();
     let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
     assert_eq!(s.total, 42);
+}
+
+#[test]
+fn a_shard_of_another_count_is_refused_while_an_overlapping_one_runs() {
+    let dir = scratch("busy-count");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    std::fs::create_dir_all(&exp.output).unwrap();
+    // A live `--shard 1/2` of the halfcheetah row: the whole experiment (0/1) and any shard of
+    // three overlap it, so both refuse; a stale lock file of another count (nobody holds it)
+    // blocks nothing.
+    let held =
+        std::fs::File::create(exp.output.join(".lock-shard-1-of-2-halfcheetah-medium")).unwrap();
+    std::fs::File::create(exp.output.join(".lock-shard-0-of-5-hopper-medium")).unwrap();
+    held.lock().unwrap();
+    for shard in ["0/1", "2/3"] {
+        let opts = RunOptions {
+            shard: Some(shard.parse().unwrap()),
+            ..quiet()
+        };
+        let err = experiments::run(&exp, &SyntheticRunner, &opts).unwrap_err();
+        assert!(
+            matches!(err, experiments::ExperimentError::Busy { .. })
+                && err.to_string().contains("shard-1-of-2-halfcheetah-medium"),
+            "{err}"
+        );
+    }
+    assert!(experiments::store::read_all(&exp.output)
+        .unwrap()
+        .is_empty());
+    // The other half of the same count, and the hopper row at any count, run.
+    let other = RunOptions {
+        shard: Some("0/2".parse().unwrap()),
+        ..quiet()
+    };
+    assert!(experiments::run(&exp, &SyntheticRunner, &other).is_ok());
+    let hopper = RunOptions {
+        datasets: vec!["hopper-medium".into()],
+        ..quiet()
+    };
+    assert_eq!(
+        experiments::run(&exp, &SyntheticRunner, &hopper)
+            .unwrap()
+            .total,
+        21
+    );
+    held.unlock().unwrap();
+    assert_eq!(
+        experiments::run(&exp, &SyntheticRunner, &quiet())
+            .unwrap()
+            .total,
+        42
+    );
 }
 
 #[test]
