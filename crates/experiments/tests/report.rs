@@ -332,4 +332,27 @@ fn copied_records_take_this_experiments_labels() {
         .columns
         .iter()
         .any(|c| c.label == "pbs[alpha=0.75,delta=10.0]"));
+
+    // A damaged plan entry is an error naming the file and run, not a half-applied label.
+    let path = b.output.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let id = m["runs"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .next()
+        .unwrap()
+        .clone();
+    m["runs"][&id]["swept"] = serde_json::json!(["not", "a", "table"]);
+    std::fs::write(&path, m.to_string()).unwrap();
+    let err = experiments::report::load_results(&b.output)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("manifest.json")
+            && err.contains(&format!("runs.{id}"))
+            && err.contains("swept"),
+        "{err}"
+    );
 }

@@ -50,9 +50,32 @@ fn read_manifest(results: &Path) -> Result<Option<serde_json::Value>, Experiment
     }
     let text = std::fs::read_to_string(&path)
         .map_err(|e| ExperimentError::Report(format!("{}: {e}", path.display())))?;
-    serde_json::from_str(&text)
-        .map(Some)
-        .map_err(|e| ExperimentError::Report(format!("{}: {e}", path.display())))
+    let manifest: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| ExperimentError::Report(format!("{}: {e}", path.display())))?;
+    check_planned_runs(&path, &manifest)?;
+    Ok(Some(manifest))
+}
+
+/// Every planned run in the manifest has a variant label and swept values of the records'
+/// shape, so relabelling a record never half-applies.
+fn check_planned_runs(path: &Path, manifest: &serde_json::Value) -> Result<(), ExperimentError> {
+    let Some(runs) = manifest.get("runs") else {
+        return Ok(()); // written before runs were recorded: records keep their own labels
+    };
+    let bad = |id: &str, why: String| {
+        ExperimentError::Report(format!("{}: runs.{id}: {why}", path.display()))
+    };
+    let runs = runs
+        .as_object()
+        .ok_or_else(|| bad("", "not a table of run ids".into()))?;
+    for (id, planned) in runs {
+        if planned["variant"].as_str().is_none() {
+            return Err(bad(id, "no string `variant`".into()));
+        }
+        serde_json::from_value::<BTreeMap<String, toml::Value>>(planned["swept"].clone())
+            .map_err(|e| bad(id, format!("`swept` is not a table of values: {e}")))?;
+    }
+    Ok(())
 }
 
 /// A decoder variant as a table column.
@@ -188,6 +211,7 @@ fn relabel(record: &mut EpisodeRecord, planned: Option<&serde_json::Value>) {
     if record.variant == label {
         return;
     }
+    // checked by `check_planned_runs` when the manifest was read
     let swept = planned
         .map(|p| p["swept"].clone())
         .and_then(|s| serde_json::from_value(s).ok());
