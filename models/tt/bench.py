@@ -84,7 +84,10 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=64, help="rows for the ONNX timings")
     p.add_argument("--window", type=int, default=124, help="prefill length for the ONNX timings")
     p.add_argument("--threads", type=int, default=2, help="ONNX Runtime intra-op threads")
+    p.add_argument("--torch-threads", type=int, help="torch intra-op threads for the training steps")
     args = p.parse_args(argv)
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     if args.onnx:
         pre, dec = onnx_ms(args.onnx, args.batch, args.window, args.threads, args.steps)
         print(f"onnx {args.onnx}: B = {args.batch}, {args.threads} threads: prefill T = {args.window} "

@@ -1,6 +1,6 @@
 """Train a Trajectory Transformer on an offline dataset, then export it.
 
-    PYTHONPATH=models python -m tt.train --dataset PATH --out DIR [--config cpu|paper] [--seed 0]
+    PYTHONPATH=models python -m tt.train --dataset PATH --out DIR [--config cpu|cpu-long|paper] [--seed 0]
 
 PATH: a Minari dataset directory (or its main_data.hdf5) or a D4RL flat HDF5 file.
 Optimisation is TT's: weighted token cross-entropy (obs 1, act 5, reward 1, value 1), AdamW
