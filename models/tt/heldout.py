@@ -1,0 +1,92 @@
+"""Held-out prediction quality of a trained model, per token group.
+
+    PYTHONPATH=models python -m tt.heldout --model DIR --dataset PATH [--max-windows 4096] [--json OUT]
+
+The training objective mixes four groups (observation, action, reward and value tokens, weighted
+1/5/1/1), so one held-out loss hides which part of the model is weak. This prints, per group, the
+mean cross-entropy (nats per token), the top-1 accuracy, and the mean distance in bins between the
+most likely token and the true one, on the held-out episodes recorded in DIR/state.pt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .dataset import load_episodes, make_windows
+from .discretizer import QuantileDiscretizer
+from .export import load_state
+
+GROUPS = ("observation", "action", "reward", "value")
+
+
+def group_of_target(model, t: int) -> np.ndarray:
+    """Group index (into GROUPS) of the token each of positions 0..t-1 predicts (position i
+    predicts token i+1, whose dimension is (i+1) mod D)."""
+    c = model.cfg
+    dim = (np.arange(t) + 1) % model.transition_dim
+    return np.select([dim < c.observation_dim, dim < c.observation_dim + c.action_dim,
+                      dim == model.transition_dim - 2], [0, 1, 2], default=3)
+
+
+@torch.no_grad()
+def heldout_quality(model, windows, batch: int = 64) -> dict[str, dict[str, float]]:
+    """Per group: tokens, cross-entropy, top-1 accuracy, mean |argmax - truth| in bins.
+
+    Tokens and cross-entropy cover every position the training loss counts (a window's first
+    stop token included); top-1 and bin error only the real (non-stop) targets."""
+    model.eval()
+    v = model.vocab_size
+    sums = {g: np.zeros(5) for g in GROUPS}  # n, ce, real n, correct, bin distance
+    for i in range(0, len(windows), batch):
+        x, y, m = windows.batch(np.arange(i, min(i + batch, len(windows))))
+        logits = model(torch.as_tensor(x))
+        ce = torch.nn.functional.cross_entropy(logits.transpose(1, 2), torch.as_tensor(y), reduction="none").numpy()
+        pred = logits.argmax(-1).numpy()
+        groups = group_of_target(model, x.shape[1])
+        for gi, g in enumerate(GROUPS):
+            sel = (groups[None, :] == gi) & (m > 0)
+            real = sel & (y < v)
+            sums[g] += [sel.sum(), ce[sel].sum(), real.sum(), (pred[real] == y[real]).sum(),
+                        np.abs(pred[real] - y[real]).sum()]
+    return {g: {"tokens": int(s[0]), "cross_entropy": s[1] / s[0], "top1": s[3] / max(s[2], 1),
+                "bin_error": s[4] / max(s[2], 1)} for g, s in sums.items() if s[0] > 0}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", type=Path, required=True, help="trained model directory (state.pt)")
+    p.add_argument("--dataset", type=Path, required=True, help="the dataset the model was trained on")
+    p.add_argument("--max-windows", type=int, default=4096, help="held-out windows used (evenly spaced)")
+    p.add_argument("--json", type=Path, help="also write the table here")
+    args = p.parse_args(argv)
+    blob = torch.load(str(args.model / "state.pt"), map_location="cpu", weights_only=False)
+    training = blob.get("training")
+    if not training or "heldout_episodes" not in training:
+        p.error(f"{args.model}/state.pt has no held-out split: use a model made by tt.train")
+    cfg = training["config"]
+    model = load_state(args.model / "state.pt")
+    episodes = load_episodes(args.dataset)
+    held = [episodes[i] for i in training["heldout_episodes"]]
+    disc = QuantileDiscretizer(np.asarray(blob["bin_edges"]).T)
+    windows = make_windows(held, disc, cfg["discount"], cfg["penalty"], cfg["seq_len"])
+    if len(windows) > args.max_windows:
+        keep = np.linspace(0, len(windows) - 1, args.max_windows).round().astype(np.int64)
+        windows.starts = windows.starts[keep]
+    table = heldout_quality(model, windows)
+    print(f"{args.model}: {len(windows)} held-out windows")
+    print(f"{'group':<12} {'tokens':>8} {'CE (nats)':>10} {'top-1':>7} {'bin error':>10}")
+    for g, r in table.items():
+        print(f"{g:<12} {r['tokens']:>8} {r['cross_entropy']:>10.3f} {r['top1']:>7.3f} {r['bin_error']:>10.2f}")
+    if args.json:
+        args.json.write_text(json.dumps(table, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
