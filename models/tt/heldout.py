@@ -6,6 +6,12 @@ The training objective mixes four groups (observation, action, reward and value 
 1/5/1/1), so one held-out loss hides which part of the model is weak. This prints, per group, the
 mean cross-entropy (nats per token), the top-1 accuracy, and the mean distance in bins between the
 most likely token and the true one, on the held-out episodes recorded in DIR/state.pt.
+
+With `--behaviour-policy NPZ` (the SAC actor that generated the data, models/policies/<env>/),
+it also prints the action cross-entropy of that policy itself on the same tokens: the squashed
+Gaussian's probability of each recorded action's bin. A model of the data cannot beat it on
+average (the actions were sampled from it), so model CE - behaviour CE is how far the action
+model is from the best possible one.
 """
 
 from __future__ import annotations
@@ -58,12 +64,35 @@ def heldout_quality(model, windows, batch: int = 64) -> dict[str, dict[str, floa
                 "bin_error": s[4] / max(s[2], 1)} for g, s in sums.items() if s[0] > 0}
 
 
+def behaviour_action_ce(actor, episodes, disc: QuantileDiscretizer, obs_dim: int) -> dict[str, float]:
+    """Mean -log P(recorded action bin | observation) under the behaviour policy, per action
+    token of `episodes` (each transition once), and that policy's mean entropy over the bins."""
+    obs = np.concatenate([ep["observations"] for ep in episodes]).astype(np.float64)
+    act = np.concatenate([ep["actions"] for ep in episodes]).astype(np.float64)
+    act_dims = list(range(obs_dim, obs_dim + act.shape[1]))
+    tokens = disc.discretize(act, act_dims)  # [N, M]
+    mean, std = actor.distribution(obs)
+    # bin k of dim j is [edge_k, edge_k+1) with the outer bins open; map edges to pre-tanh space
+    edges = disc.edges[:, act_dims]  # [V+1, M]
+    y = 2.0 * (edges - actor.low) / (actor.high - actor.low) - 1.0
+    u = np.arctanh(np.clip(y, -1.0 + 1e-12, 1.0 - 1e-12))
+    u[0], u[-1] = -np.inf, np.inf
+    z = (torch.as_tensor(u[None]) - torch.as_tensor(mean[:, None])) / torch.as_tensor(std[:, None])
+    cdf = torch.special.ndtr(z).numpy()  # [N, V+1, M]
+    probs = np.clip(np.diff(cdf, axis=1), 1e-12, None)  # [N, V, M]
+    p_true = np.take_along_axis(probs, tokens[:, None, :], axis=1)[:, 0, :]
+    entropy = -(probs * np.log(probs)).sum(axis=1)
+    return {"tokens": int(tokens.size), "cross_entropy": float(-np.log(p_true).mean()),
+            "entropy": float(entropy.mean())}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", type=Path, required=True, help="trained model directory (state.pt)")
     p.add_argument("--dataset", type=Path, required=True, help="the dataset the model was trained on")
     p.add_argument("--max-windows", type=int, default=4096, help="held-out windows used (evenly spaced)")
     p.add_argument("--json", type=Path, help="also write the table here")
+    p.add_argument("--behaviour-policy", type=Path, help="the data's SAC actor (.npz): its own action CE")
     args = p.parse_args(argv)
     blob = torch.load(str(args.model / "state.pt"), map_location="cpu", weights_only=False)
     training = blob.get("training")
@@ -83,6 +112,13 @@ def main(argv=None) -> int:
     print(f"{'group':<12} {'tokens':>8} {'CE (nats)':>10} {'top-1':>7} {'bin error':>10}")
     for g, r in table.items():
         print(f"{g:<12} {r['tokens']:>8} {r['cross_entropy']:>10.3f} {r['top1']:>7.3f} {r['bin_error']:>10.2f}")
+    if args.behaviour_policy:
+        from data.actor import NumpyActor
+
+        floor = behaviour_action_ce(NumpyActor.load(args.behaviour_policy), held, disc, model.cfg.observation_dim)
+        table["behaviour_action"] = floor
+        print(f"behaviour policy on the same episodes' action tokens (each once): CE {floor['cross_entropy']:.3f} "
+              f"nats, entropy {floor['entropy']:.3f} ({floor['tokens']} tokens)")
     if args.json:
         args.json.write_text(json.dumps(table, indent=1) + "\n")
     return 0
