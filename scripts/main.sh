@@ -12,7 +12,7 @@ if [ "$#" -gt 0 ]; then
     pbs "$@"
     exit
 fi
-model=models/halfcheetah-medium-v5
+model=models/halfcheetah-medium-v5-long
 if [ ! -f "$model/model.json" ]; then
     echo "main.sh: the shipped model $model has no model.json: it has not been trained and" \
         "exported yet (models/README.md: python -m tt.train ... --out $model)" >&2
