@@ -115,6 +115,25 @@ def head_logits(model, windows, batch: int = 64) -> dict[str, tuple[np.ndarray, 
     return {h: (np.concatenate(z), np.concatenate(lab)) for h, (z, lab) in out.items()}
 
 
+def load_heldout(model_dir: Path, dataset: Path, max_windows: int):
+    """The model of `model_dir/state.pt`, its held-out episodes of `dataset` (the split tt.train
+    recorded), its discretizer, and at most `max_windows` evenly spaced held-out windows."""
+    blob = torch.load(str(model_dir / "state.pt"), map_location="cpu", weights_only=False)
+    training = blob.get("training")
+    if not training or "heldout_episodes" not in training:
+        raise CalibrationError(f"{model_dir}/state.pt has no held-out split: use a model made by tt.train")
+    cfg = training["config"]
+    model = load_state(model_dir / "state.pt")
+    episodes = load_episodes(dataset)
+    held = [episodes[i] for i in training["heldout_episodes"]]
+    disc = QuantileDiscretizer(np.asarray(blob["bin_edges"]).T)
+    windows = make_windows(held, disc, cfg["discount"], cfg["penalty"], cfg["seq_len"])
+    if len(windows) > max_windows:
+        keep = np.linspace(0, len(windows) - 1, max_windows).round().astype(np.int64)
+        windows.starts = windows.starts[keep]
+    return model, held, disc, windows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", type=Path, required=True, help="trained model directory (state.pt, model.json)")
@@ -123,19 +142,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(message)s")
     logging.getLogger("tt").setLevel(logging.INFO)
-    blob = torch.load(str(args.model / "state.pt"), map_location="cpu", weights_only=False)
-    training = blob.get("training")
-    if not training or "heldout_episodes" not in training:
-        p.error(f"{args.model}/state.pt has no held-out split: calibrate models made by tt.train")
-    cfg = training["config"]
-    model = load_state(args.model / "state.pt")
-    episodes = load_episodes(args.dataset)
-    held = [episodes[i] for i in training["heldout_episodes"]]
-    disc = QuantileDiscretizer(np.asarray(blob["bin_edges"]).T)
-    windows = make_windows(held, disc, cfg["discount"], cfg["penalty"], cfg["seq_len"])
-    if len(windows) > args.max_windows:
-        keep = np.linspace(0, len(windows) - 1, args.max_windows).round().astype(np.int64)
-        windows.starts = windows.starts[keep]
+    try:
+        model, _, _, windows = load_heldout(args.model, args.dataset, args.max_windows)
+    except CalibrationError as e:
+        p.error(str(e))
     report = {h: calibrate_head(*zl) for h, zl in head_logits(model, windows).items()}
     for h, r in report.items():
         log.info("%s head: T = %.3f, NLL %.4f -> %.4f, ECE %.4f -> %.4f (n = %d)", h, r["temperature"],

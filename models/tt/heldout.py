@@ -24,9 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .dataset import load_episodes, make_windows
+from .calibrate import CalibrationError, load_heldout
 from .discretizer import QuantileDiscretizer
-from .export import load_state
 
 GROUPS = ("observation", "action", "reward", "value")
 
@@ -94,19 +93,10 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, help="also write the table here")
     p.add_argument("--behaviour-policy", type=Path, help="the data's SAC actor (.npz): its own action CE")
     args = p.parse_args(argv)
-    blob = torch.load(str(args.model / "state.pt"), map_location="cpu", weights_only=False)
-    training = blob.get("training")
-    if not training or "heldout_episodes" not in training:
-        p.error(f"{args.model}/state.pt has no held-out split: use a model made by tt.train")
-    cfg = training["config"]
-    model = load_state(args.model / "state.pt")
-    episodes = load_episodes(args.dataset)
-    held = [episodes[i] for i in training["heldout_episodes"]]
-    disc = QuantileDiscretizer(np.asarray(blob["bin_edges"]).T)
-    windows = make_windows(held, disc, cfg["discount"], cfg["penalty"], cfg["seq_len"])
-    if len(windows) > args.max_windows:
-        keep = np.linspace(0, len(windows) - 1, args.max_windows).round().astype(np.int64)
-        windows.starts = windows.starts[keep]
+    try:
+        model, held, disc, windows = load_heldout(args.model, args.dataset, args.max_windows)
+    except CalibrationError as e:
+        p.error(str(e))
     table = heldout_quality(model, windows)
     print(f"{args.model}: {len(windows)} held-out windows")
     print(f"{'group':<12} {'tokens':>8} {'CE (nats)':>10} {'top-1':>7} {'bin error':>10}")
