@@ -20,7 +20,8 @@ def test_groups_follow_the_predicted_dimension(trained):
 
 def test_weighted_groups_reproduce_the_heldout_loss(trained):
     """sum_g weight_g * CE_g * tokens_g over all window positions is the training loss (TT's
-    weighted, masked cross-entropy averaged over every position) that tt.train records."""
+    weighted, masked cross-entropy averaged over every position) that tt.train records: a
+    consistency check against the training objective, not an independent reference."""
     trainer, _, _ = trained
     model, windows = trainer.model.eval(), trainer.held_w
     table = heldout_quality(model, windows)

@@ -89,7 +89,7 @@ class CausalSelfAttention(nn.Module):
         k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
         if self.training and self.attn_drop.p == 0.0:
             # Without attention dropout, training uses PyTorch's fused kernel for the same
-            # attention (about twice as fast on CPU). The explicit path below stays for
+            # attention (1.5 times as fast per training step on one CPU core). The explicit path below stays for
             # evaluation, the ONNX trace, and dropout (so TT's settings train exactly as before).
             y = F.scaled_dot_product_attention(q, k, v, attn_mask=self.mask[:, :, :t, :t] != 0)
             y = y.transpose(1, 2).contiguous().view(b, t, c)

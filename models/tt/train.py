@@ -84,9 +84,10 @@ PRESETS = {
     ),
     # The cpu sizes trained four times as long (24 epochs of 250 steps: 6000 steps, about 2
     # passes over a 200k-transition dataset) without attention dropout, which lets training use
-    # the fused attention kernel: `python -m tt.bench` measured 0.38 s per step at D = 25 and
-    # 0.20 s at D = 16 on one idle core (0.70 s and 0.30 s with attention dropout); ~40 min and
-    # ~20 min a run. Embedding and residual dropout stay at TT's 0.1.
+    # the fused attention kernel: `python -m tt.bench --presets cpu cpu-long --steps 5
+    # --torch-threads 1` measured 0.43 s per step at D = 25 and 0.26 s at D = 16 on one idle core
+    # (`cpu`: 0.64 s and 0.38 s); the shipped runs took 2593 s (D = 25) and 1286 s (D = 16) with
+    # one thread, two runs side by side. Embedding and residual dropout stay at TT's 0.1.
     "cpu-long": TrainConfig(
         n_layer=2, n_head=2, n_embd=64, batch_size=64, epochs=24, steps_per_epoch=250,
         decay_epochs=None, heldout_windows=1024, attn_dropout=0.0,
@@ -129,8 +130,8 @@ def model_config(cfg: TrainConfig, obs_dim: int, act_dim: int) -> GPTConfig:
     return GPTConfig(
         vocab_size=cfg.vocab_size, observation_dim=obs_dim, action_dim=act_dim, block_size=cfg.seq_len * d - 1,
         n_layer=cfg.n_layer, n_head=cfg.n_head, n_embd=cfg.n_embd, embd_pdrop=cfg.dropout,
-        resid_pdrop=cfg.dropout, attn_pdrop=cfg.dropout if cfg.attn_dropout is None else cfg.attn_dropout, action_weight=cfg.action_weight,
-        reward_weight=cfg.reward_weight, value_weight=cfg.value_weight,
+        resid_pdrop=cfg.dropout, attn_pdrop=cfg.dropout if cfg.attn_dropout is None else cfg.attn_dropout,
+        action_weight=cfg.action_weight, reward_weight=cfg.reward_weight, value_weight=cfg.value_weight,
     )
 
 
