@@ -19,6 +19,22 @@ fn quiet() -> RunOptions {
     }
 }
 
+/// Only the runs of one dataset row.
+fn row(dataset: &str) -> RunOptions {
+    RunOptions {
+        datasets: vec![dataset.into()],
+        ..quiet()
+    }
+}
+
+/// One shard, `"i/n"`.
+fn in_shard(spec: &str) -> RunOptions {
+    RunOptions {
+        shard: Some(spec.parse().unwrap()),
+        ..quiet()
+    }
+}
+
 #[test]
 fn run_then_rerun_skips_everything() {
     let dir = scratch("rerun");
@@ -244,10 +260,7 @@ fn a_second_run_of_the_same_shard_is_refused_while_the_first_holds_it() {
         .is_empty());
     // Another dataset row of the same shard is not blocked, and the shard runs once the lock
     // is released (shards of other counts: the next test).
-    let hopper = RunOptions {
-        datasets: vec!["hopper-medium".into()],
-        ..quiet()
-    };
+    let hopper = row("hopper-medium");
     let s = experiments::run(&exp, &SyntheticRunner, &hopper).unwrap();
     assert_eq!(s.total, 21, "one row: 7 variants x 3 seeds");
     held.unlock().unwrap();
@@ -268,10 +281,7 @@ fn a_shard_of_another_count_is_refused_while_an_overlapping_one_runs() {
     std::fs::File::create(exp.output.join(".lock-shard-0-of-5-hopper-medium")).unwrap();
     held.lock().unwrap();
     for shard in ["0/1", "2/3"] {
-        let opts = RunOptions {
-            shard: Some(shard.parse().unwrap()),
-            ..quiet()
-        };
+        let opts = in_shard(shard);
         let err = experiments::run(&exp, &SyntheticRunner, &opts).unwrap_err();
         assert!(
             matches!(err, experiments::ExperimentError::Busy { .. })
@@ -283,15 +293,9 @@ fn a_shard_of_another_count_is_refused_while_an_overlapping_one_runs() {
         .unwrap()
         .is_empty());
     // The other half of the same count, and the hopper row at any count, run.
-    let other = RunOptions {
-        shard: Some("0/2".parse().unwrap()),
-        ..quiet()
-    };
+    let other = in_shard("0/2");
     assert!(experiments::run(&exp, &SyntheticRunner, &other).is_ok());
-    let hopper = RunOptions {
-        datasets: vec!["hopper-medium".into()],
-        ..quiet()
-    };
+    let hopper = row("hopper-medium");
     assert_eq!(
         experiments::run(&exp, &SyntheticRunner, &hopper)
             .unwrap()
@@ -311,10 +315,7 @@ fn a_shard_of_another_count_is_refused_while_an_overlapping_one_runs() {
 fn a_dataset_selection_runs_one_row_and_refuses_unknown_labels() {
     let dir = scratch("select");
     let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
-    let only = RunOptions {
-        datasets: vec!["halfcheetah-medium".into()],
-        ..quiet()
-    };
+    let only = row("halfcheetah-medium");
     let s = experiments::run(&exp, &SyntheticRunner, &only).unwrap();
     assert_eq!((s.total, s.completed), (21, 21));
     let records = experiments::store::read_all(&exp.output).unwrap();
@@ -331,10 +332,7 @@ fn a_dataset_selection_runs_one_row_and_refuses_unknown_labels() {
         "{listing}"
     );
 
-    let bad = RunOptions {
-        datasets: vec!["walker2d-medium".into()],
-        ..quiet()
-    };
+    let bad = row("walker2d-medium");
     let err = experiments::run(&exp, &SyntheticRunner, &bad).unwrap_err();
     let msg = err.to_string();
     assert!(
