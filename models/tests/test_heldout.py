@@ -1,5 +1,7 @@
 """Per-group held-out quality (tt.heldout) against the training objective it decomposes."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -61,3 +63,40 @@ def test_behaviour_action_ce_matches_the_actors_own_samples():
     freq = np.stack([np.bincount(tokens[:, j], minlength=10) / len(tokens) for j in range(2)])
     empirical = float(-(freq * np.log(freq)).sum(1).mean())
     assert got["entropy"] == pytest.approx(empirical, abs=0.02)
+
+
+def test_behaviour_specs_assign_each_episode_its_policy():
+    """A medium-expert split: episodes 0-199 from the medium actor, 200+ from the expert one."""
+    from tt.heldout import parse_behaviour, policy_of_episodes
+
+    pol = parse_behaviour(["e.npz@200", "m.npz@0"])
+    assert [str(p) for p, _ in pol] == ["m.npz", "e.npz"]
+    assert policy_of_episodes(pol, [0, 5, 199, 200, 399]) == [0, 0, 0, 1, 1]
+    assert parse_behaviour(["only.npz"]) == [(Path("only.npz"), 0)]
+    for bad in (["a.npz@1"], ["a.npz@0", "b.npz@0"], ["a.npz@x"], ["a.npz@-3"]):
+        with pytest.raises(ValueError, match="--behaviour-policy"):
+            parse_behaviour(bad)
+
+
+def test_mixed_floor_pools_the_policies_by_tokens():
+    """Two actors on their own episodes: the pooled CE is the token-weighted mean of each
+    actor's own behaviour_action_ce (and one actor alone reduces to it)."""
+    from data.actor import NumpyActor, random_init_weights
+    from tt.discretizer import QuantileDiscretizer
+    from tt.heldout import behaviour_action_ce, mixed_behaviour_action_ce
+
+    actors = [NumpyActor(random_init_weights(3, 2, seed=s, hidden=(8,))) for s in (1, 2)]
+    rng = np.random.default_rng(0)
+    eps = []
+    for n, actor in zip((300, 100), actors):
+        obs = rng.normal(size=(n, 3))
+        eps.append({"observations": obs, "actions": actor.act(obs, rng)})
+    edges = np.linspace(-1, 1, 11)[:, None].repeat(7, 1)
+    edges[:, :3] = np.linspace(-5, 5, 11)[:, None]
+    disc = QuantileDiscretizer(edges)
+    a = behaviour_action_ce(actors[0], [eps[0]], disc, obs_dim=3)
+    b = behaviour_action_ce(actors[1], [eps[1]], disc, obs_dim=3)
+    got = mixed_behaviour_action_ce(actors, [0, 1], eps, disc, obs_dim=3)
+    assert got["tokens"] == a["tokens"] + b["tokens"] == 800
+    assert got["cross_entropy"] == pytest.approx((3 * a["cross_entropy"] + b["cross_entropy"]) / 4)
+    assert mixed_behaviour_action_ce(actors, [0], eps[:1], disc, obs_dim=3) == pytest.approx(a)

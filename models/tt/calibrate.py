@@ -15,6 +15,7 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -115,7 +116,20 @@ def head_logits(model, windows, batch: int = 64) -> dict[str, tuple[np.ndarray, 
     return {h: (np.concatenate(z), np.concatenate(lab)) for h, (z, lab) in out.items()}
 
 
-def load_heldout(model_dir: Path, dataset: Path, max_windows: int):
+class HeldOut(NamedTuple):
+    """A trained model with its held-out split of the data it was trained on."""
+
+    model: object
+    episodes: list
+    """The held-out episodes, in dataset order."""
+    indices: list
+    """Their indices in the dataset."""
+    disc: QuantileDiscretizer
+    windows: object
+    """At most `max_windows` evenly spaced windows of `episodes`."""
+
+
+def load_heldout(model_dir: Path, dataset: Path, max_windows: int) -> HeldOut:
     """The model of `model_dir/state.pt`, its held-out episodes of `dataset` (the split tt.train
     recorded), its discretizer, and at most `max_windows` evenly spaced held-out windows."""
     blob = torch.load(str(model_dir / "state.pt"), map_location="cpu", weights_only=False)
@@ -131,7 +145,7 @@ def load_heldout(model_dir: Path, dataset: Path, max_windows: int):
     if len(windows) > max_windows:
         keep = np.linspace(0, len(windows) - 1, max_windows).round().astype(np.int64)
         windows.starts = windows.starts[keep]
-    return model, held, disc, windows
+    return HeldOut(model, held, [int(i) for i in training["heldout_episodes"]], disc, windows)
 
 
 def main(argv=None) -> int:
@@ -143,7 +157,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(message)s")
     logging.getLogger("tt").setLevel(logging.INFO)
     try:
-        model, _, _, windows = load_heldout(args.model, args.dataset, args.max_windows)
+        model, _, _, _, windows = load_heldout(args.model, args.dataset, args.max_windows)
     except CalibrationError as e:
         p.error(str(e))
     report = {h: calibrate_head(*zl) for h, zl in head_logits(model, windows).items()}

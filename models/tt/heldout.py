@@ -11,7 +11,11 @@ With `--behaviour-policy NPZ` (the SAC actor that generated the data, models/pol
 it also prints the action cross-entropy of that policy itself on the same tokens: the squashed
 Gaussian's probability of each recorded action's bin. A model of the data cannot beat it on
 average (the actions were sampled from it), so model CE - behaviour CE is how far the action
-model is from the best possible one.
+model is from the best possible one. A dataset made by several policies (medium-expert: the
+medium episodes, then the expert ones) takes one `NPZ@FIRST` per policy, FIRST the index of the
+first dataset episode that policy generated (up to the next one's FIRST):
+
+    --behaviour-policy models/policies/halfcheetah/medium.npz@0 models/policies/halfcheetah/expert.npz@200
 """
 
 from __future__ import annotations
@@ -85,27 +89,74 @@ def behaviour_action_ce(actor, episodes, disc: QuantileDiscretizer, obs_dim: int
             "entropy": float(entropy.mean())}
 
 
+def parse_behaviour(specs: list[str]) -> list[tuple[Path, int]]:
+    """`NPZ` or `NPZ@FIRST` entries as (path, first episode index), sorted; the first must start
+    at episode 0 (every episode then has a policy)."""
+    out = []
+    for spec in specs:
+        path, sep, first = spec.rpartition("@")
+        if not sep:
+            path, first = spec, "0"
+        try:
+            k = int(first)
+        except ValueError:
+            raise ValueError(f"--behaviour-policy {spec!r}: FIRST must be an episode index, got {first!r}") from None
+        if k < 0:
+            raise ValueError(f"--behaviour-policy {spec!r}: FIRST must be >= 0")
+        out.append((Path(path), k))
+    out.sort(key=lambda e: e[1])
+    firsts = [k for _, k in out]
+    if firsts[0] != 0 or len(set(firsts)) != len(firsts):
+        raise ValueError(f"--behaviour-policy: the FIRST indices {firsts} must start at 0 and differ")
+    return out
+
+
+def policy_of_episodes(policies: list[tuple[Path, int]], indices: list[int]) -> list[int]:
+    """For each dataset episode index, the position in `policies` of the policy that made it."""
+    firsts = np.array([k for _, k in policies])
+    return [int(np.searchsorted(firsts, i, side="right") - 1) for i in indices]
+
+
+def mixed_behaviour_action_ce(actors, which: list[int], episodes, disc, obs_dim: int) -> dict[str, float]:
+    """behaviour_action_ce with episode e scored by actors[which[e]], pooled over tokens."""
+    parts = []
+    for a, actor in enumerate(actors):
+        mine = [ep for ep, w in zip(episodes, which) if w == a]
+        if mine:
+            parts.append(behaviour_action_ce(actor, mine, disc, obs_dim))
+    n = sum(p["tokens"] for p in parts)
+    return {"tokens": n, "cross_entropy": sum(p["cross_entropy"] * p["tokens"] for p in parts) / n,
+            "entropy": sum(p["entropy"] * p["tokens"] for p in parts) / n}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", type=Path, required=True, help="trained model directory (state.pt)")
     p.add_argument("--dataset", type=Path, required=True, help="the dataset the model was trained on")
     p.add_argument("--max-windows", type=int, default=4096, help="held-out windows used (evenly spaced)")
     p.add_argument("--json", type=Path, help="also write the table here")
-    p.add_argument("--behaviour-policy", type=Path, help="the data's SAC actor (.npz): its own action CE")
+    p.add_argument("--behaviour-policy", nargs="+", metavar="NPZ[@FIRST]",
+                   help="the data's SAC actor(s) (.npz): their own action CE (FIRST: first episode per policy)")
     args = p.parse_args(argv)
     try:
-        model, held, disc, windows = load_heldout(args.model, args.dataset, args.max_windows)
-    except CalibrationError as e:
+        policies = parse_behaviour(args.behaviour_policy) if args.behaviour_policy else []
+        model, held, indices, disc, windows = load_heldout(args.model, args.dataset, args.max_windows)
+    except (CalibrationError, ValueError) as e:
         p.error(str(e))
     table = heldout_quality(model, windows)
     print(f"{args.model}: {len(windows)} held-out windows")
     print(f"{'group':<12} {'tokens':>8} {'CE (nats)':>10} {'top-1':>7} {'bin error':>10}")
     for g, r in table.items():
         print(f"{g:<12} {r['tokens']:>8} {r['cross_entropy']:>10.3f} {r['top1']:>7.3f} {r['bin_error']:>10.2f}")
-    if args.behaviour_policy:
-        from data.actor import NumpyActor
+    if policies:
+        from data.actor import ActorFileError, NumpyActor
 
-        floor = behaviour_action_ce(NumpyActor.load(args.behaviour_policy), held, disc, model.cfg.observation_dim)
+        try:
+            actors = [NumpyActor.load(path) for path, _ in policies]
+        except ActorFileError as e:
+            p.error(str(e))
+        which = policy_of_episodes(policies, indices)
+        floor = mixed_behaviour_action_ce(actors, which, held, disc, model.cfg.observation_dim)
         table["behaviour_action"] = floor
         print(f"behaviour policy on the same episodes' action tokens (each once): CE {floor['cross_entropy']:.3f} "
               f"nats, entropy {floor['entropy']:.3f} ({floor['tokens']} tokens)")
