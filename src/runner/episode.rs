@@ -64,7 +64,11 @@ struct EpisodeDiagnostics {
     portfolio_size: Vec<f64>,
     portfolio_mu: Vec<f64>,
     portfolio_sigma: Vec<f64>,
+    portfolio_mu_spread: Vec<f64>,
+    portfolio_variance_spread: Vec<f64>,
+    portfolio_mu_shortfall: Vec<f64>,
     predicted_return: Vec<f64>,
+    best_predicted_return: Vec<f64>,
     reward: Vec<f64>,
     solver_failures: u64,
 }
@@ -98,6 +102,7 @@ impl EpisodeDiagnostics {
             let sigma: Vec<f64> = portfolios.iter().map(|p| mean(&p.sigma)).collect();
             self.portfolio_mu.push(mean(&mu));
             self.portfolio_sigma.push(mean(&sigma));
+            self.add_spreads(&portfolios);
         }
         self.solver_failures += plan.solver_events().count() as u64;
         // The model's discounted return estimate of the plan that was executed.
@@ -109,6 +114,46 @@ impl EpisodeDiagnostics {
         if let Some(r) = chosen {
             self.predicted_return.push(r);
         }
+        // The best estimate among the final beams: the gap to the executed one is what the
+        // decoder's `select` rule gave up (zero for TT's rule).
+        let best = steps.last().and_then(|last| {
+            last.kept
+                .iter()
+                .filter_map(|&c| last.returns.get(c).copied())
+                .reduce(f64::max)
+        });
+        if let Some(r) = best {
+            self.best_predicted_return.push(r);
+        }
+    }
+
+    /// What drives PBS's weights, averaged over the plan's portfolio steps. Only differences
+    /// between candidates matter on the simplex (adding a constant to every mu leaves the
+    /// solution unchanged), so the spreads (population std across candidates) of mu and of
+    /// sigma^2, not their levels, say whether the return or the risk term decides; the
+    /// shortfall `max mu - w'mu` is the predicted return the portfolio gives up for less risk.
+    fn add_spreads(&mut self, portfolios: &[&decoders::PortfolioStep]) {
+        let with_mu: Vec<_> = portfolios.iter().filter(|p| !p.mu.is_empty()).collect();
+        if with_mu.is_empty() {
+            return;
+        }
+        let mean = |xs: &[f64]| xs.iter().sum::<f64>() / xs.len() as f64;
+        let spread = |xs: &[f64]| {
+            let m = mean(xs);
+            (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64).sqrt()
+        };
+        let per_step = |f: &dyn Fn(&decoders::PortfolioStep) -> f64| {
+            mean(&with_mu.iter().map(|p| f(p)).collect::<Vec<_>>())
+        };
+        self.portfolio_mu_spread.push(per_step(&|p| spread(&p.mu)));
+        self.portfolio_variance_spread.push(per_step(&|p| {
+            spread(&p.sigma.iter().map(|s| s * s).collect::<Vec<_>>())
+        }));
+        self.portfolio_mu_shortfall.push(per_step(&|p| {
+            let best = p.mu.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let held: f64 = p.weights.iter().zip(&p.mu).map(|(w, m)| w * m).sum();
+            best - held
+        }));
     }
 
     fn finish(self) -> (Diagnostics, BTreeMap<String, Vec<f64>>) {
@@ -120,8 +165,18 @@ impl EpisodeDiagnostics {
         if let Some(m) = mean(&self.portfolio_mu) {
             extra.insert("mean_portfolio_mu".to_string(), m);
         }
-        if let Some(m) = mean(&self.portfolio_sigma) {
-            extra.insert("mean_portfolio_sigma".to_string(), m);
+        for (name, xs) in [
+            ("mean_portfolio_sigma", &self.portfolio_sigma),
+            ("mean_portfolio_mu_spread", &self.portfolio_mu_spread),
+            (
+                "mean_portfolio_variance_spread",
+                &self.portfolio_variance_spread,
+            ),
+            ("mean_portfolio_mu_shortfall", &self.portfolio_mu_shortfall),
+        ] {
+            if let Some(m) = mean(xs) {
+                extra.insert(name.to_string(), m);
+            }
         }
         let diagnostics = Diagnostics {
             mean_effective_beam_width: mean(&self.effective_beam_width),
@@ -136,7 +191,20 @@ impl EpisodeDiagnostics {
         if !self.portfolio_size.is_empty() {
             series.insert("portfolio_effective_size".to_string(), self.portfolio_size);
         }
+        for (name, xs) in [
+            ("portfolio_mu_spread", self.portfolio_mu_spread),
+            ("portfolio_variance_spread", self.portfolio_variance_spread),
+            ("portfolio_mu_shortfall", self.portfolio_mu_shortfall),
+        ] {
+            if !xs.is_empty() {
+                series.insert(name.to_string(), xs);
+            }
+        }
         series.insert("predicted_return".to_string(), self.predicted_return);
+        series.insert(
+            "best_predicted_return".to_string(),
+            self.best_predicted_return,
+        );
         series.insert("reward".to_string(), self.reward);
         (diagnostics, series)
     }
@@ -368,5 +436,28 @@ mod tests {
         assert_eq!(diag.mean_effective_beam_width, Some(2.0));
         assert_eq!(diag.extra["mean_portfolio_effective_size"], 1.5);
         assert_eq!(diag.solver_failures, 0);
+    }
+    #[test]
+    fn portfolio_spreads_and_shortfall() {
+        // Hand-computed: mu (1, 3), sigma (1, 2) -> mu std 1, sigma^2 (1, 4) std 1.5;
+        // weights (0.5, 0.5) hold 2 of the best 3: shortfall 1. Final returns (1, 3) with
+        // the first beam executed: predicted 1, best 3.
+        let mut p = plan(&[2], Some(vec![0.5, 0.5]));
+        let step = &mut p.steps[0];
+        let portfolio = step.portfolio.as_mut().unwrap();
+        portfolio.mu = vec![1.0, 3.0];
+        portfolio.sigma = vec![1.0, 2.0];
+        step.returns = vec![1.0, 3.0];
+        step.kept = vec![0, 1];
+        p.chosen_beam = 0;
+        let mut d = EpisodeDiagnostics::default();
+        d.add(&p);
+        let (diag, series) = d.finish();
+        assert_eq!(series["portfolio_mu_spread"], vec![1.0]);
+        assert_eq!(series["portfolio_variance_spread"], vec![1.5]);
+        assert_eq!(series["portfolio_mu_shortfall"], vec![1.0]);
+        assert_eq!(series["predicted_return"], vec![1.0]);
+        assert_eq!(series["best_predicted_return"], vec![3.0]);
+        assert_eq!(diag.extra["mean_portfolio_variance_spread"], 1.5);
     }
 }
