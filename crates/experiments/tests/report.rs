@@ -356,3 +356,40 @@ fn copied_records_take_this_experiments_labels() {
         "{err}"
     );
 }
+
+#[test]
+fn portfolio_rows_average_spreads_and_weigh_risk_by_delta() {
+    // Hand-computed: two PBS episodes at delta 0.5 with mu spreads 2 and 4 (mean 3), sigma^2
+    // spreads 10 and 30 (mean 20, risk spread 0.5 * 20 = 10), shortfalls 1 and 3 (mean 2);
+    // executed / best predicted series [1, 2] / [3, 4] and [3] / [5]: means 2 and 4.
+    // Beam's records carry no portfolio spreads and get no row.
+    let mut recs = vec![record("d", "beam", 0, 1.0)];
+    for (seed, mu, var, short, exec, best) in [
+        (0, 2.0, 10.0, 1.0, vec![1.0, 2.0], vec![3.0, 4.0]),
+        (1, 4.0, 30.0, 3.0, vec![3.0], vec![5.0]),
+    ] {
+        let mut r = record("d", "pbs", seed, 1.0);
+        r.params.insert("delta".into(), toml::Value::Float(0.5));
+        let extra = &mut r.diagnostics.extra;
+        extra.insert("mean_portfolio_mu_spread".into(), mu);
+        extra.insert("mean_portfolio_variance_spread".into(), var);
+        extra.insert("mean_portfolio_mu_shortfall".into(), short);
+        r.series.insert("predicted_return".into(), exec);
+        r.series.insert("best_predicted_return".into(), best);
+        recs.push(r);
+    }
+    let set = experiments::report::ResultSet::new(recs, None);
+    let rows = experiments::report::portfolio_rows(&set);
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    let r = &rows[0];
+    assert_eq!(
+        (r.variant.as_str(), r.episodes, r.delta),
+        ("pbs", 2, Some(0.5))
+    );
+    assert_eq!(
+        (r.mu_spread, r.variance_spread, r.mu_shortfall),
+        (3.0, 20.0, 2.0)
+    );
+    assert_eq!(r.risk_spread(), Some(10.0));
+    assert_eq!(r.executed_best, Some((2.0, 4.0)));
+}

@@ -1,8 +1,10 @@
 //! Reports from a results directory: the paper's Table 1 (Markdown and CSV), significance of
-//! each decoder against the baseline, time and search diagnostics per decoder, and SVG plots.
+//! each decoder against the baseline, time and search diagnostics per decoder, what decided
+//! PBS's portfolio weights, and SVG plots.
 
 mod costs;
 mod plots;
+mod portfolio;
 mod significance;
 mod table;
 
@@ -17,6 +19,7 @@ use crate::store::read_all;
 
 pub use costs::{cost_rows, CostRow};
 pub use plots::write_plots;
+pub use portfolio::{portfolio_rows, PortfolioRow};
 pub use significance::{average_comparisons, significance, AverageComparison, Comparison};
 pub use table::{table1, Table1};
 
@@ -270,7 +273,8 @@ fn check_one_model_per_dataset(
 }
 
 /// Writes `table1.md`, `table1.csv`, `significance.md`, `significance.csv`, `costs.md`,
-/// `costs.csv` and `plots/*.svg` into `out`; returns the files written.
+/// `costs.csv`, `portfolio.md` and `portfolio.csv` (when records carry PBS's portfolio
+/// spreads) and `plots/*.svg` into `out`; returns the files written.
 pub fn write_report(
     results: &Path,
     out: &Path,
@@ -299,6 +303,11 @@ pub fn write_report(
     let rows = cost_rows(&set);
     put("costs.md", costs::markdown(&rows))?;
     put("costs.csv", costs::csv(&rows))?;
+    let portfolios = portfolio_rows(&set);
+    if !portfolios.is_empty() {
+        put("portfolio.md", portfolio::markdown(&portfolios))?;
+        put("portfolio.csv", portfolio::csv(&portfolios))?;
+    }
     files.extend(write_plots(&set, &baseline, &out.join("plots"))?);
     Ok(files)
 }
