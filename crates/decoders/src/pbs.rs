@@ -270,6 +270,17 @@ impl Decoder for Pbs {
             mu,
             variance,
         };
+        if let Some(p) = &solved {
+            // RUST_LOG=decoders::pbs=debug shows every portfolio PBS solved.
+            tracing::debug!(
+                step = c.step,
+                mu = ?self.last.mu,
+                sigma = ?sigma,
+                weights = ?p.weights,
+                parents = ?c.parents,
+                "portfolio"
+            );
+        }
         match solved {
             Some(p) => {
                 diag.portfolio = Some(PortfolioStep {

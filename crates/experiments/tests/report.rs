@@ -361,7 +361,7 @@ fn copied_records_take_this_experiments_labels() {
 fn portfolio_rows_average_spreads_and_weigh_risk_by_delta() {
     // Hand-computed: two PBS episodes at delta 0.5 with mu spreads 2 and 4 (mean 3), sigma^2
     // spreads 10 and 30 (mean 20, risk spread 0.5 * 20 = 10), shortfalls 1 and 3 (mean 2);
-    // executed / best predicted series [1, 2] / [3, 4] and [3] / [5]: means 2 and 4.
+    // correlations 0.5 and 1 (mean 0.75); executed / best predicted series [1, 2] / [3, 4] and [3] / [5]: means 2 and 4.
     // Beam's records carry no portfolio spreads and get no row.
     let mut recs = vec![record("d", "beam", 0, 1.0)];
     for (seed, mu, var, short, exec, best) in [
@@ -374,6 +374,7 @@ fn portfolio_rows_average_spreads_and_weigh_risk_by_delta() {
         extra.insert("mean_portfolio_mu_spread".into(), mu);
         extra.insert("mean_portfolio_variance_spread".into(), var);
         extra.insert("mean_portfolio_mu_shortfall".into(), short);
+        extra.insert("mean_portfolio_mu_sigma_corr".into(), mu / 4.0);
         r.series.insert("predicted_return".into(), exec);
         r.series.insert("best_predicted_return".into(), best);
         recs.push(r);
@@ -391,5 +392,6 @@ fn portfolio_rows_average_spreads_and_weigh_risk_by_delta() {
         (3.0, 20.0, 2.0)
     );
     assert_eq!(r.risk_spread(), Some(10.0));
+    assert_eq!(r.mu_sigma_corr, Some(0.75), "(0.5 + 1) / 2");
     assert_eq!(r.executed_best, Some((2.0, 4.0)));
 }

@@ -2,7 +2,8 @@
 //! the return estimate mu and of the variance sigma^2 (only differences between candidates
 //! matter on the simplex: adding a constant to every mu leaves the solution unchanged), the
 //! risk term's spread `delta * sd(sigma^2)` to set against `sd(mu)`, the predicted return the
-//! portfolio gives up against its best candidate, and what the `select` rule gave up against
+//! portfolio gives up against its best candidate, how mu and sigma correlate across
+//! candidates, and what the `select` rule gave up against
 //! the best final beam. Built from the records' `mean_portfolio_*` diagnostics and the
 //! `predicted_return` / `best_predicted_return` series.
 
@@ -29,6 +30,8 @@ pub struct PortfolioRow {
     pub variance_spread: f64,
     /// Mean `max mu - w'mu`.
     pub mu_shortfall: f64,
+    /// Mean across-candidate correlation of mu and sigma, when recorded.
+    pub mu_sigma_corr: Option<f64>,
     /// Mean predicted return of the executed plan and of the best final beam, when recorded.
     pub executed_best: Option<(f64, f64)>,
 }
@@ -95,6 +98,18 @@ fn row(dataset: &str, variant: &str, recs: &[&EpisodeRecord]) -> Option<Portfoli
         mu_spread: avg("mean_portfolio_mu_spread"),
         variance_spread: avg("mean_portfolio_variance_spread"),
         mu_shortfall: avg("mean_portfolio_mu_shortfall"),
+        mu_sigma_corr: {
+            let v: Vec<f64> = recs
+                .iter()
+                .filter_map(|r| {
+                    r.diagnostics
+                        .extra
+                        .get("mean_portfolio_mu_sigma_corr")
+                        .copied()
+                })
+                .collect();
+            (!v.is_empty()).then(|| mean(&v))
+        },
         executed_best: series_mean("predicted_return").zip(series_mean("best_predicted_return")),
     })
 }
@@ -113,16 +128,17 @@ pub fn markdown(rows: &[PortfolioRow]) -> String {
          across-candidate std of mu and of sigma^2, the risk term's spread delta * sd(sigma^2) \
          (set it against sd(mu): only differences between candidates move the weights), the \
          predicted return the portfolio gives up against its best candidate (max mu - w'mu), \
-         and the model's predicted return of the executed plan against the best final beam's.\n\n\
+         the across-candidate correlation of mu and sigma (near 1: the model is surest of its \
+         worst plans, so risk aversion moves weight to them), and the model's predicted return of the executed plan against the best final beam's.\n\n\
          | dataset | decoder | n | delta | sd(mu) | sd(sigma^2) | delta sd(sigma^2) | \
-         max mu - w'mu | executed | best final |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n",
+         max mu - w'mu | corr(mu, sigma) | executed | best final |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let (exec, best) = r.executed_best.unzip();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.1} | {:.0} | {} | {:.1} | {} | {} |",
+            "| {} | {} | {} | {} | {:.1} | {:.0} | {} | {:.1} | {} | {} | {} |",
             r.dataset,
             r.variant,
             r.episodes,
@@ -131,6 +147,7 @@ pub fn markdown(rows: &[PortfolioRow]) -> String {
             r.variance_spread,
             opt(r.risk_spread(), 1),
             r.mu_shortfall,
+            opt(r.mu_sigma_corr, 2),
             opt(exec, 1),
             opt(best, 1),
         );
@@ -154,6 +171,9 @@ pub fn csv(rows: &[PortfolioRow]) -> String {
             put("risk_spread", x);
         }
         put("mu_shortfall", r.mu_shortfall);
+        if let Some(c) = r.mu_sigma_corr {
+            put("mu_sigma_corr", c);
+        }
         if let Some((e, b)) = r.executed_best {
             put("executed_predicted_return", e);
             put("best_final_predicted_return", b);
