@@ -3,6 +3,8 @@
 mod cli;
 mod runner;
 
+use std::io::IsTerminal;
+
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
@@ -12,6 +14,9 @@ fn main() -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        // Colour only on a terminal: a log redirected to a file stays plain text to parse
+        // (e.g. `python -m data.portfolio_log` on a `RUST_LOG=decoders::pbs=debug` log).
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let args = cli::Cli::parse();
     match cli::run(args) {
