@@ -84,9 +84,13 @@ params = {{ beam_width = 4, horizon = 2, n_expand = 2 }}
     path
 }
 
+/// Every record under `results/records/` (none when a shard held no runs and wrote none).
 fn records(results: &Path) -> Vec<serde_json::Value> {
     let mut out: Vec<serde_json::Value> = Vec::new();
-    for entry in std::fs::read_dir(results.join("records")).unwrap() {
+    let Ok(entries) = std::fs::read_dir(results.join("records")) else {
+        return out;
+    };
+    for entry in entries {
         let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             out.push(serde_json::from_str(line).unwrap());

@@ -257,6 +257,8 @@ impl EpisodeRunner for TaskRunner {
     fn versions(&self) -> BTreeMap<String, String> {
         let mut v = BTreeMap::new();
         v.insert("pbs".into(), env!("CARGO_PKG_VERSION").into());
+        // HEAD (and whether tracked files differed) when the binary's build script last ran.
+        v.insert("pbs_build".into(), env!("PBS_BUILD_COMMIT").into());
         v.insert("mujoco".into(), mujoco_rs::mujoco_version().to_string());
         v.insert("onnxruntime".into(), onnxruntime_version());
         // Float reductions may group differently with another thread count, so a rerun that

@@ -60,6 +60,12 @@ pub enum StoreError {
         /// File of the second record.
         second: PathBuf,
     },
+    /// A directory given as results has neither `records/` nor `manifest.json`.
+    #[error("{path}: not a results directory (it has neither records/ nor manifest.json)")]
+    NotResults {
+        /// The directory.
+        path: PathBuf,
+    },
     /// A record could not be serialised.
     #[error("cannot serialise record {run_id}: {reason}")]
     Serialise {

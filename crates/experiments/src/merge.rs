@@ -20,21 +20,19 @@ pub struct MergeSummary {
 
 /// Merges the records of `inputs` (result directories) into `output`, keeping one record per
 /// run id and failing on conflicting duplicates. Idempotent: merging again adds nothing. The
-/// first input's `manifest.json` is copied when `output` has none.
+/// first input's `manifest.json` is copied when `output` has none. An input with a manifest
+/// and no `records/` (a shard that held no runs) adds nothing; one with neither is an error.
 pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, ExperimentError> {
     let mut all: BTreeMap<String, StoredRecord> = read_all(output)?;
     let existing = all.len();
     let mut seen = 0usize;
     for dir in inputs {
         if !dir.join(RECORDS_DIR).is_dir() {
-            return Err(StoreError::Io {
-                path: dir.join(RECORDS_DIR),
-                source: std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    "not a results directory (no records/)",
-                ),
+            // A shard that held no runs writes its manifest and no records: nothing to add.
+            if dir.join("manifest.json").is_file() {
+                continue;
             }
-            .into());
+            return Err(StoreError::NotResults { path: dir.clone() }.into());
         }
         for (_, stored) in read_all(dir)? {
             seen += 1;

@@ -93,6 +93,28 @@ fn conflicting_duplicates_are_refused() {
 }
 
 #[test]
+fn an_empty_shard_merges_as_nothing_and_a_stray_directory_is_refused() {
+    // A shard that held no runs has a manifest and no records/: merging it with a full run
+    // gives that run's records. A directory with neither is named in the error.
+    let full = scratch("empty-full");
+    let e = experiments::load(&setup(&full, BASE), validators()).unwrap();
+    experiments::run(&e, &SyntheticRunner, &opts(None)).unwrap();
+    let n = experiments::store::read_all(&e.output).unwrap().len();
+    let empty = scratch("empty-shard");
+    std::fs::write(empty.join("manifest.json"), "{}").unwrap();
+    let out = scratch("empty-merged");
+    let summary = experiments::merge::merge(&[empty.clone(), e.output.clone()], &out).unwrap();
+    assert_eq!((summary.records, summary.added), (n, n));
+    let stray = scratch("empty-stray");
+    let err = experiments::merge::merge(&[stray.clone()], &scratch("empty-m2")).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("not a results directory") && msg.contains("empty-stray"),
+        "{msg}"
+    );
+}
+
+#[test]
 fn sharded_runs_can_share_one_output_directory() {
     let dir = scratch("shared-out");
     let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
