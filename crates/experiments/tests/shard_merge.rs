@@ -106,7 +106,8 @@ fn an_empty_shard_merges_as_nothing_and_a_stray_directory_is_refused() {
     let summary = experiments::merge::merge(&[empty.clone(), e.output.clone()], &out).unwrap();
     assert_eq!((summary.records, summary.added), (n, n));
     let stray = scratch("empty-stray");
-    let err = experiments::merge::merge(&[stray.clone()], &scratch("empty-m2")).unwrap_err();
+    let err =
+        experiments::merge::merge(std::slice::from_ref(&stray), &scratch("empty-m2")).unwrap_err();
     let msg = err.to_string();
     assert!(
         msg.contains("not a results directory") && msg.contains("empty-stray"),
