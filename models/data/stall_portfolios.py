@@ -14,13 +14,12 @@ Run from `models/`:
 from __future__ import annotations
 
 import argparse
-import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from data.stalls import stall_step
+from data.stalls import iter_records, stall_step
 
 SERIES = ("reward", "portfolio_mu_sigma_corr", "predicted_return", "best_predicted_return")
 
@@ -55,17 +54,10 @@ def summarize(episodes: list[dict]) -> dict:
 def records_series(results: Path, dataset: str | None) -> dict:
     """Per-variant series of the records that carry every series in SERIES."""
     out = defaultdict(dict)
-    for f in sorted((results / "records").glob("*.jsonl")):
-        for line in f.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a torn last line of a killed run
-            if dataset and r["dataset"] != dataset:
-                continue
-            s = r.get("series", {})
-            if all(k in s for k in SERIES):
-                out[r["variant"]][r["run_id"]] = s
+    for r in iter_records(results, dataset):
+        s = r.get("series", {})
+        if all(k in s for k in SERIES):
+            out[r["variant"]][r["run_id"]] = s
     return {k: list(v.values()) for k, v in out.items()}
 
 

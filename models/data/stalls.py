@@ -56,19 +56,24 @@ def dataset_rewards(path: Path) -> list:
     return [e["rewards"] for e in load_episodes(str(path))]
 
 
-def records_rewards(results: Path, dataset: str | None) -> dict:
-    """Per-decoder-variant reward series of the records under `results/records/`."""
-    out = defaultdict(dict)
+def iter_records(results: Path, dataset: str | None):
+    """The records under `results/records/` (of one dataset row when `dataset` is given)."""
     for f in sorted((results / "records").glob("*.jsonl")):
         for line in f.read_text().splitlines():
             try:
                 r = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a torn last line of a killed run
-            if dataset and r["dataset"] != dataset:
-                continue
-            if "reward" in r.get("series", {}):
-                out[r["variant"]][r["run_id"]] = r["series"]["reward"]
+            if not dataset or r["dataset"] == dataset:
+                yield r
+
+
+def records_rewards(results: Path, dataset: str | None) -> dict:
+    """Per-decoder-variant reward series of the records under `results/records/`."""
+    out = defaultdict(dict)
+    for r in iter_records(results, dataset):
+        if "reward" in r.get("series", {}):
+            out[r["variant"]][r["run_id"]] = r["series"]["reward"]
     return {k: list(v.values()) for k, v in out.items()}
 
 

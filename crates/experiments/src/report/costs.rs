@@ -44,21 +44,9 @@ pub struct CostRow {
 
 /// Computes one row per dataset and column with records.
 pub fn cost_rows(set: &ResultSet) -> Vec<CostRow> {
-    let mut rows = Vec::new();
-    for d in &set.datasets {
-        for c in &set.columns {
-            let recs: Vec<&EpisodeRecord> = set
-                .records
-                .iter()
-                .filter(|r| &r.dataset == d && r.variant == c.label)
-                .collect();
-            if recs.is_empty() {
-                continue;
-            }
-            rows.push(row(d, &c.label, &recs));
-        }
-    }
-    rows
+    set.cells()
+        .map(|(dataset, variant, recs)| row(dataset, variant, &recs))
+        .collect()
 }
 
 fn row(dataset: &str, variant: &str, recs: &[&EpisodeRecord]) -> CostRow {

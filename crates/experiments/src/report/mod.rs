@@ -168,6 +168,20 @@ impl ResultSet {
         }
     }
 
+    /// Every non-empty cell in row and column order: (dataset, variant label, its records).
+    pub fn cells(&self) -> impl Iterator<Item = (&str, &str, Vec<&EpisodeRecord>)> + '_ {
+        self.datasets.iter().flat_map(move |d| {
+            self.columns.iter().filter_map(move |c| {
+                let recs: Vec<&EpisodeRecord> = self
+                    .records
+                    .iter()
+                    .filter(|r| &r.dataset == d && r.variant == c.label)
+                    .collect();
+                (!recs.is_empty()).then_some((d.as_str(), c.label.as_str(), recs))
+            })
+        })
+    }
+
     /// Normalised returns of one cell, ordered by seed.
     pub fn returns(&self, dataset: &str, variant: &str) -> Vec<f64> {
         let mut v: Vec<(u64, f64)> = self

@@ -45,21 +45,15 @@ impl PortfolioRow {
 
 /// One row per dataset and column whose records carry portfolio spreads.
 pub fn portfolio_rows(set: &ResultSet) -> Vec<PortfolioRow> {
-    let mut rows = Vec::new();
-    for d in &set.datasets {
-        for c in &set.columns {
-            let recs: Vec<&EpisodeRecord> = set
-                .records
-                .iter()
-                .filter(|r| &r.dataset == d && r.variant == c.label)
+    set.cells()
+        .filter_map(|(dataset, variant, recs)| {
+            let with: Vec<&EpisodeRecord> = recs
+                .into_iter()
                 .filter(|r| r.diagnostics.extra.contains_key("mean_portfolio_mu_spread"))
                 .collect();
-            if let Some(row) = row(d, &c.label, &recs) {
-                rows.push(row);
-            }
-        }
-    }
-    rows
+            row(dataset, variant, &with)
+        })
+        .collect()
 }
 
 fn row(dataset: &str, variant: &str, recs: &[&EpisodeRecord]) -> Option<PortfolioRow> {
