@@ -159,7 +159,7 @@ impl EpisodeDiagnostics {
         // its worst plans (corr near 1), any risk aversion moves weight to them.
         let corrs: Vec<f64> = with_mu
             .iter()
-            .map(|p| pearson(&p.mu, &p.sigma))
+            .map(|p| experiments::stats::pearson(&p.mu, &p.sigma))
             .filter(|c| c.is_finite())
             .collect();
         if !corrs.is_empty() {
@@ -372,19 +372,6 @@ fn play(
     })
 }
 
-/// Pearson correlation of `a` and `b` (NaN when either is constant or they differ in length).
-fn pearson(a: &[f64], b: &[f64]) -> f64 {
-    if a.len() != b.len() || a.len() < 2 {
-        return f64::NAN;
-    }
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
-    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
-    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
-    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
-    cov / (va * vb).sqrt()
-}
-
 /// The step's wall time split into the decoder's own components, the env, and the rest
 /// (planner bookkeeping, diagnostics), so the parts sum to the whole.
 fn components(
@@ -492,13 +479,5 @@ mod tests {
         assert_eq!(series["predicted_return"], vec![1.0]);
         assert_eq!(series["best_predicted_return"], vec![3.0]);
         assert_eq!(diag.extra["mean_portfolio_variance_spread"], 1.5);
-    }
-
-    #[test]
-    fn pearson_by_hand() {
-        // Hand-computed: deviations (-1.5, -0.5, 0.5, 1.5) and (-1.5, 0.5, -0.5, 1.5): cov 4,
-        // variances 5 and 5, r = 0.8; constant input has no correlation.
-        assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[1.0, 3.0, 2.0, 4.0]) - 0.8).abs() < 1e-12);
-        assert!(pearson(&[1.0, 1.0], &[1.0, 2.0]).is_nan());
     }
 }

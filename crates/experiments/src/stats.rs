@@ -10,6 +10,23 @@ pub fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
+/// Pearson correlation of `a` and `b` (NaN when either is constant, they differ in length,
+/// or have fewer than two values).
+pub fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    if a.len() != b.len() || a.len() < 2 {
+        return f64::NAN;
+    }
+    let (ma, mb) = (mean(a), mean(b));
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    if va > 0.0 && vb > 0.0 {
+        cov / (va * vb).sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
 /// Sample standard deviation (n - 1 denominator; 0 for one value), as the paper's ± columns.
 pub fn std(x: &[f64]) -> f64 {
     if x.len() < 2 {
@@ -108,6 +125,14 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn pearson_by_hand() {
+        // Hand-computed: deviations (-1.5, -0.5, 0.5, 1.5) and (-1.5, 0.5, -0.5, 1.5): cov 4,
+        // variances 5 and 5, r = 0.8; constant input has no correlation.
+        assert!((super::pearson(&[1.0, 2.0, 3.0, 4.0], &[1.0, 3.0, 2.0, 4.0]) - 0.8).abs() < 1e-12);
+        assert!(super::pearson(&[1.0, 1.0], &[1.0, 2.0]).is_nan());
+    }
+
     use super::*;
 
     #[test]

@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use super::ResultSet;
 use crate::episode::Outcome;
 use crate::record::EpisodeRecord;
-use crate::stats::mean;
+use crate::stats::{mean, pearson};
 
 /// Components in the order the tables show them (others follow, sorted).
 const COMPONENTS: &[&str] = &["model", "scoring", "solver", "env", "other"];
@@ -124,15 +124,7 @@ fn prediction(recs: &[&EpisodeRecord]) -> Option<(f64, f64, f64, usize)> {
     if p.len() < 2 {
         return None;
     }
-    let (mp, mg) = (mean(&p), mean(&g));
-    let cov: f64 = p.iter().zip(&g).map(|(a, b)| (a - mp) * (b - mg)).sum();
-    let vp: f64 = p.iter().map(|a| (a - mp).powi(2)).sum();
-    let vg: f64 = g.iter().map(|b| (b - mg).powi(2)).sum();
-    let corr = if vp > 0.0 && vg > 0.0 {
-        cov / (vp * vg).sqrt()
-    } else {
-        f64::NAN
-    };
+    let (mp, mg, corr) = (mean(&p), mean(&g), pearson(&p, &g));
     Some((mp, mg, corr, p.len()))
 }
 
