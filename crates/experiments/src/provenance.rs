@@ -6,26 +6,40 @@ use std::process::{Command, Stdio};
 
 /// `git rev-parse HEAD` run in `dir` (the config's directory), with `-dirty` when tracked
 /// files differ from it; `unknown` outside a repository or without git.
-pub fn git_commit(dir: &Path) -> String {
+///
+/// Changes under `outputs` (the experiment's own output directory: its manifest, records and
+/// locks, rewritten by the run itself and by concurrent shards) do not make the tree dirty; a
+/// path outside the repository is ignored.
+pub fn git_commit(dir: &Path, outputs: &[&Path]) -> String {
     let dir = if dir.as_os_str().is_empty() {
         Path::new(".")
     } else {
         dir
     };
-    let out = Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(dir)
-        .stderr(Stdio::null())
-        .output();
-    let Ok(out) = out else {
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .current_dir(dir)
+            .stderr(Stdio::null())
+            .output()
+            .ok()
+            .filter(|out| out.status.success())
+            .map(|out| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    };
+    let Some(commit) = git(&["rev-parse", "HEAD"]) else {
         return "unknown".into();
     };
-    if !out.status.success() {
-        return "unknown".into();
-    }
-    let commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let top =
+        git(&["rev-parse", "--show-toplevel"]).and_then(|t| Path::new(&t).canonicalize().ok());
+    let excludes: Vec<String> = outputs
+        .iter()
+        .filter_map(|o| o.canonicalize().ok())
+        .filter(|o| top.as_ref().is_some_and(|t| o.starts_with(t)))
+        .map(|o| format!(":(exclude){}", o.display()))
+        .collect();
     let clean = Command::new("git")
         .args(["diff", "--quiet", "HEAD", "--"])
+        .args(&excludes)
         .current_dir(dir)
         .stderr(Stdio::null())
         .status()

@@ -68,7 +68,10 @@ pub fn run(
     let hash = config_hash(&exp.name, &all);
     let shard = options.shard.unwrap_or(Shard::ALL);
     let _locks = lock_shard(exp, &shard, &options.datasets)?;
-    let commit = git_commit(exp.file.parent().unwrap_or(std::path::Path::new(".")));
+    let commit = git_commit(
+        exp.file.parent().unwrap_or(std::path::Path::new(".")),
+        &[&exp.output],
+    );
     let versions = versions(runner.versions());
     write_manifest(exp, &all, &hash, &commit, &versions)?;
     let mine: Vec<RunSpec> = all
