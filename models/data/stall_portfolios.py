@@ -28,6 +28,12 @@ def split(series: dict) -> dict:
     """Running and stalled parts of one episode: corr and gap arrays of each."""
     reward = np.asarray(series["reward"], dtype=float)
     corr = np.asarray(series["portfolio_mu_sigma_corr"], dtype=float)
+    if "portfolio_mu_sigma_corr_step" in series:
+        # Records since the step series: place each entry at its step (NaN where undefined).
+        at = np.asarray(series["portfolio_mu_sigma_corr_step"], dtype=int)
+        placed = np.full(len(reward), np.nan)
+        placed[at] = corr
+        corr = placed
     gap = (np.asarray(series["best_predicted_return"], dtype=float)
            - np.asarray(series["predicted_return"], dtype=float))
     n = min(len(reward), len(corr), len(gap))

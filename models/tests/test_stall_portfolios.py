@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from data.stall_portfolios import main, split, summarize
@@ -46,3 +47,17 @@ def test_cli_reads_records_and_refuses_records_without_the_series(tmp_path, caps
     assert "| pbs | 1 | 1 | 300 | -0.30 | 2.0 | 700 | 0.90 | 20.0 |" in out
     with pytest.raises(SystemExit):
         main(["--records", str(tmp_path), "--dataset-label", "other"])
+
+
+def test_step_series_places_correlations_at_their_steps():
+    # Step 10's correlation was undefined (not recorded): without the step series every later
+    # entry would shift one step early and a running value would land in the stalled part.
+    e = episode(300, 700, -0.3, 0.9, 2.0, 20.0)
+    steps = [i for i in range(1000) if i != 10]
+    e["portfolio_mu_sigma_corr"] = [e["portfolio_mu_sigma_corr"][i] for i in steps]
+    e["portfolio_mu_sigma_corr_step"] = [float(i) for i in steps]
+    p = split(e)
+    assert len(p["stalled"][0]) == 700 and p["stalled"][0].mean() == pytest.approx(0.9)
+    running = p["running"][0]
+    assert len(running) == 300 and int(np.isnan(running).sum()) == 1
+    assert np.nanmean(running) == pytest.approx(-0.3)

@@ -68,6 +68,9 @@ struct EpisodeDiagnostics {
     portfolio_variance_spread: Vec<f64>,
     portfolio_mu_shortfall: Vec<f64>,
     portfolio_mu_sigma_corr: Vec<f64>,
+    /// The episode step of each `portfolio_mu_sigma_corr` entry (a plan whose correlation is
+    /// undefined on every portfolio step has none, so that series can be shorter than `reward`).
+    portfolio_mu_sigma_corr_step: Vec<f64>,
     predicted_return: Vec<f64>,
     best_predicted_return: Vec<f64>,
     reward: Vec<f64>,
@@ -164,6 +167,9 @@ impl EpisodeDiagnostics {
             .collect();
         if !corrs.is_empty() {
             self.portfolio_mu_sigma_corr.push(mean(&corrs));
+            // `add` runs before the step's reward is pushed: its length is this step's index.
+            self.portfolio_mu_sigma_corr_step
+                .push(self.reward.len() as f64);
         }
     }
 
@@ -211,6 +217,10 @@ impl EpisodeDiagnostics {
             ("portfolio_variance_spread", self.portfolio_variance_spread),
             ("portfolio_mu_shortfall", self.portfolio_mu_shortfall),
             ("portfolio_mu_sigma_corr", self.portfolio_mu_sigma_corr),
+            (
+                "portfolio_mu_sigma_corr_step",
+                self.portfolio_mu_sigma_corr_step,
+            ),
         ] {
             if !xs.is_empty() {
                 series.insert(name.to_string(), xs);
@@ -476,8 +486,32 @@ mod tests {
         assert_eq!(series["portfolio_mu_shortfall"], vec![1.0]);
         // Two points always lie on a line: mu rises with sigma, correlation 1.
         assert!((series["portfolio_mu_sigma_corr"][0] - 1.0).abs() < 1e-12);
+        assert_eq!(series["portfolio_mu_sigma_corr_step"], vec![0.0]);
         assert_eq!(series["predicted_return"], vec![1.0]);
         assert_eq!(series["best_predicted_return"], vec![3.0]);
         assert_eq!(diag.extra["mean_portfolio_variance_spread"], 1.5);
+    }
+
+    #[test]
+    fn correlation_entries_carry_their_episode_step() {
+        // Step 1's candidates all predict the same mu: the correlation is undefined there and
+        // skipped, so the step series says which steps the two entries belong to.
+        let with = |mu: [f64; 2]| {
+            let mut p = plan(&[2], Some(vec![0.5, 0.5]));
+            let portfolio = p.steps[0].portfolio.as_mut().unwrap();
+            portfolio.mu = mu.to_vec();
+            portfolio.sigma = vec![1.0, 2.0];
+            p
+        };
+        let mut d = EpisodeDiagnostics::default();
+        for mu in [[1.0, 3.0], [2.0, 2.0], [3.0, 1.0]] {
+            d.add(&with(mu));
+            d.reward.push(0.0);
+        }
+        let (_, series) = d.finish();
+        assert_eq!(series["portfolio_mu_sigma_corr"].len(), 2);
+        assert!((series["portfolio_mu_sigma_corr"][1] + 1.0).abs() < 1e-12);
+        assert_eq!(series["portfolio_mu_sigma_corr_step"], vec![0.0, 2.0]);
+        assert_eq!(series["portfolio_mu_spread"].len(), 3);
     }
 }
