@@ -93,12 +93,17 @@ impl EpisodeRecord {
 }
 
 impl EpisodeRecord {
-    /// The outcome of the episode without timings or code provenance: two records of one run
-    /// that differ here come from different configs or nondeterministic code.
+    /// The outcome of the episode without timings, code provenance or the file it was played
+    /// from: two records of one run that differ here come from nondeterministic code. The run
+    /// id already fixes everything that decides the episode (env, dataset, model hash, decoder,
+    /// params, seed, length), so the experiment's name and `config_hash` (the set of runs in
+    /// the file) are cleared: a run played from a subset config is the same run.
     pub fn result_part(&self) -> EpisodeRecord {
         let mut r = self.without_timing();
+        r.experiment.clear();
         r.provenance.commit.clear();
         r.provenance.versions.clear();
+        r.provenance.config_hash.clear();
         r
     }
 }

@@ -93,6 +93,34 @@ fn conflicting_duplicates_are_refused() {
 }
 
 #[test]
+fn a_run_played_from_another_config_file_merges_as_a_duplicate() {
+    // The same run played from a subset config (another experiment name, so another
+    // config_hash) and by other code (commit): one run, not a conflict.
+    let a = scratch("subset-a");
+    let b = scratch("subset-b");
+    let ea = experiments::load(&setup(&a, BASE), validators()).unwrap();
+    let eb = experiments::load(&setup(&b, BASE), validators()).unwrap();
+    experiments::run(&ea, &SyntheticRunner, &opts(None)).unwrap();
+    experiments::run(&eb, &SyntheticRunner, &opts(None)).unwrap();
+    let f = &experiments::store::record_files(&eb.output).unwrap()[0];
+    let text = std::fs::read_to_string(f).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut rec: serde_json::Value = serde_json::from_str(&lines[0]).unwrap();
+    rec["experiment"] = serde_json::json!("one-decoder-subset");
+    rec["provenance"]["config_hash"] = serde_json::json!("0123456789abcdef01234567");
+    rec["provenance"]["commit"] = serde_json::json!("unknown");
+    lines[0] = rec.to_string();
+    std::fs::write(f, lines.join("\n") + "\n").unwrap();
+    let n = experiments::store::read_all(&ea.output).unwrap().len();
+    let s = experiments::merge::merge(
+        &[ea.output.clone(), eb.output.clone()],
+        &scratch("subset-m"),
+    )
+    .unwrap();
+    assert_eq!((s.records, s.added, s.duplicates), (n, n, n));
+}
+
+#[test]
 fn an_empty_shard_merges_as_nothing_and_a_stray_directory_is_refused() {
     // A shard that held no runs has a manifest and no records/: merging it with a full run
     // gives that run's records. A directory with neither is named in the error.
