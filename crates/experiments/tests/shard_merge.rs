@@ -70,25 +70,35 @@ fn shards_partition_the_runs_and_merge_equals_unsharded() {
     assert_eq!((s.records, s.added, s.duplicates), (42, 0, 42));
 }
 
-#[test]
-fn conflicting_duplicates_are_refused() {
-    let a = scratch("conf-a");
-    let b = scratch("conf-b");
+/// Runs the same config in two directories and applies `edit` to the first record of the
+/// second; returns both output directories.
+fn two_runs_with_one_record_edited(
+    name: &str,
+    edit: impl Fn(&mut serde_json::Value),
+) -> [std::path::PathBuf; 2] {
+    let a = scratch(&format!("{name}-a"));
+    let b = scratch(&format!("{name}-b"));
     let ea = experiments::load(&setup(&a, BASE), validators()).unwrap();
     let eb = experiments::load(&setup(&b, BASE), validators()).unwrap();
     experiments::run(&ea, &SyntheticRunner, &opts(None)).unwrap();
     experiments::run(&eb, &SyntheticRunner, &opts(None)).unwrap();
-    // Tamper with one return in b: same run id, different result.
     let f = &experiments::store::record_files(&eb.output).unwrap()[0];
     let text = std::fs::read_to_string(f).unwrap();
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
     let mut rec: serde_json::Value = serde_json::from_str(&lines[0]).unwrap();
-    rec["raw_return"] = serde_json::json!(-1.0);
+    edit(&mut rec);
     lines[0] = rec.to_string();
     std::fs::write(f, lines.join("\n") + "\n").unwrap();
-    let err =
-        experiments::merge::merge(&[ea.output.clone(), eb.output.clone()], &scratch("conf-m"))
-            .unwrap_err();
+    [ea.output.clone(), eb.output.clone()]
+}
+
+#[test]
+fn conflicting_duplicates_are_refused() {
+    // Tamper with one return in b: same run id, different result.
+    let dirs = two_runs_with_one_record_edited("conf", |rec| {
+        rec["raw_return"] = serde_json::json!(-1.0);
+    });
+    let err = experiments::merge::merge(&dirs, &scratch("conf-m")).unwrap_err();
     assert!(err.to_string().contains("conflicting records"), "{err}");
 }
 
@@ -96,27 +106,13 @@ fn conflicting_duplicates_are_refused() {
 fn a_run_played_from_another_config_file_merges_as_a_duplicate() {
     // The same run played from a subset config (another experiment name, so another
     // config_hash) and by other code (commit): one run, not a conflict.
-    let a = scratch("subset-a");
-    let b = scratch("subset-b");
-    let ea = experiments::load(&setup(&a, BASE), validators()).unwrap();
-    let eb = experiments::load(&setup(&b, BASE), validators()).unwrap();
-    experiments::run(&ea, &SyntheticRunner, &opts(None)).unwrap();
-    experiments::run(&eb, &SyntheticRunner, &opts(None)).unwrap();
-    let f = &experiments::store::record_files(&eb.output).unwrap()[0];
-    let text = std::fs::read_to_string(f).unwrap();
-    let mut lines: Vec<String> = text.lines().map(String::from).collect();
-    let mut rec: serde_json::Value = serde_json::from_str(&lines[0]).unwrap();
-    rec["experiment"] = serde_json::json!("one-decoder-subset");
-    rec["provenance"]["config_hash"] = serde_json::json!("0123456789abcdef01234567");
-    rec["provenance"]["commit"] = serde_json::json!("unknown");
-    lines[0] = rec.to_string();
-    std::fs::write(f, lines.join("\n") + "\n").unwrap();
-    let n = experiments::store::read_all(&ea.output).unwrap().len();
-    let s = experiments::merge::merge(
-        &[ea.output.clone(), eb.output.clone()],
-        &scratch("subset-m"),
-    )
-    .unwrap();
+    let dirs = two_runs_with_one_record_edited("subset", |rec| {
+        rec["experiment"] = serde_json::json!("one-decoder-subset");
+        rec["provenance"]["config_hash"] = serde_json::json!("0123456789abcdef01234567");
+        rec["provenance"]["commit"] = serde_json::json!("unknown");
+    });
+    let n = experiments::store::read_all(&dirs[0]).unwrap().len();
+    let s = experiments::merge::merge(&dirs, &scratch("subset-m")).unwrap();
     assert_eq!((s.records, s.added, s.duplicates), (n, n, n));
 }
 
