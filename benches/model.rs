@@ -229,7 +229,7 @@ fn main() {
 
     println!("\n| planning step (beam 32, expand 2, horizon 5, context 5) | time (ms) | ORT (ms) | host (ms) | forward passes | cached steps | rows computed | vs uncached |");
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
-    let variants: [(&str, RefillStrategy, bool, bool); 5] = [
+    let variants: [(&str, RefillStrategy, bool, bool); 6] = [
         (
             "cached: plain re-fill, step then prune",
             RefillStrategy::Plain,
@@ -244,13 +244,19 @@ fn main() {
             true,
         ),
         (
-            "+ shared-prefix re-fill, fixed cost model (default)",
+            "+ shared-prefix re-fill, fixed cost model (default until 2026-12-16)",
+            RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 },
+            true,
+            true,
+        ),
+        (
+            "+ prefix-tree re-fill, fixed cost model (default)",
             RefillStrategy::default(),
             true,
             true,
         ),
         (
-            "+ shared-prefix re-fill, measured cost model",
+            "+ prefix-tree re-fill, measured cost model",
             RefillStrategy::AutoMeasured { decode_cost: 2.5 },
             true,
             true,

@@ -131,6 +131,13 @@ pub struct ModelTimings {
     pub prefill_tokens: u64,
     /// Rows computed by cached steps (after deduplication), summed.
     pub decode_rows: u64,
+    /// Positions attended by the row-tokens of forward passes, summed (a row-token at window
+    /// position `i` attends to `i + 1` positions): with `prefill_tokens`, what a FLOP count of
+    /// the forward passes needs.
+    pub prefill_attended: u64,
+    /// Cache positions read by cached steps, summed (a row at position `p` attends to `p + 1`,
+    /// its own included): the FLOPs of their attention and the bytes of cache they must read.
+    pub decode_attended: u64,
     /// Rows requested by callers in `step`, summed (compare with `decode_rows` to see the
     /// saving of deduplication).
     pub requested_rows: u64,

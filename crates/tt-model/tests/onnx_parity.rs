@@ -75,7 +75,7 @@ fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) 
     out
 }
 
-fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, u64) {
+fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, tt_model::ModelTimings) {
     let mut model = OnnxModel::load(small_model(), options).expect("load");
     let max_window = 3 * D - 1; // 20 tokens: a crop every 7 tokens once the window is full
     let mut rng = Rng(seed);
@@ -125,7 +125,7 @@ fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, u64) {
             );
         }
     }
-    (worst, model.timings().refills)
+    (worst, model.timings())
 }
 
 #[test]
@@ -135,7 +135,9 @@ fn cached_decoding_equals_uncached_tt_cropping() {
     let strategies = [
         RefillStrategy::Plain,
         RefillStrategy::SharedPrefix,
+        RefillStrategy::PrefixTree,
         RefillStrategy::Auto { decode_cost: 2.5 },
+        RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 },
     ];
     for (i, refill) in strategies.into_iter().enumerate() {
         for deduplicate in [false, true] {
@@ -144,7 +146,8 @@ fn cached_decoding_equals_uncached_tt_cropping() {
                 deduplicate,
                 ..OnnxOptions::default()
             };
-            let (worst, refills) = run_scenario(options, 100 + i as u64);
+            let (worst, timings) = run_scenario(options, 100 + i as u64);
+            let refills = timings.refills;
             assert!(
                 refills >= 5,
                 "the scenario must cross several crop boundaries ({refills})"
@@ -155,6 +158,33 @@ fn cached_decoding_equals_uncached_tt_cropping() {
             );
         }
     }
+}
+
+#[test]
+fn the_prefix_tree_computes_each_shared_prefix_once() {
+    // The same calls (tokens come from the scenario's own generator, not from the logits) under
+    // the shared-prefix and the prefix-tree re-fill: the tree must compute fewer cached rows,
+    // since the scenario's windows share prefixes below their common one, and both stay within
+    // 1e-5 of TT's full-window forward pass (checked inside the scenario).
+    let run = |refill| {
+        let options = OnnxOptions {
+            refill,
+            deduplicate: true,
+            ..OnnxOptions::default()
+        };
+        let (worst, timings) = run_scenario(options, 7);
+        assert!(worst <= 1e-5, "{refill:?}: max |diff| {worst}");
+        timings
+    };
+    let shared = run(RefillStrategy::SharedPrefix);
+    let tree = run(RefillStrategy::PrefixTree);
+    assert_eq!(shared.refills, tree.refills);
+    assert!(
+        tree.decode_rows < shared.decode_rows,
+        "tree {} rows, shared prefix {}",
+        tree.decode_rows,
+        shared.decode_rows
+    );
 }
 
 #[test]

@@ -10,6 +10,7 @@ mod env;
 mod files;
 mod graph;
 mod kv;
+mod prefix_tree;
 mod refill;
 mod run;
 mod uncached;
@@ -274,6 +275,7 @@ impl OnnxModel {
         self.timings.prefill_time += spent;
         self.timings.prefill_runs += 1;
         self.timings.prefill_tokens += (windows.len() * t) as u64;
+        self.timings.prefill_attended += (windows.len() * t * (t + 1) / 2) as u64;
         let (shape, data) = out["logits"]
             .try_extract_tensor::<f32>()
             .map_err(|e| kv::runtime("reading prefill logits", e))?;

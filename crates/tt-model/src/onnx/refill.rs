@@ -2,9 +2,10 @@
 //! recomputed, exactly, with as little work as their shared structure allows.
 
 use super::kv::{KvCache, KvDims};
+use super::prefix_tree::PrefixTree;
 use super::run;
 use crate::{ModelError, ModelTimings, Token};
-use ndarray::Array2;
+use ndarray::{Array2, Axis};
 use ort::session::Session;
 
 /// How a re-fill computes the windows' keys and values. Every strategy gives the logits of a
@@ -14,23 +15,37 @@ pub enum RefillStrategy {
     /// One batched forward pass over every distinct window.
     Plain,
     /// The prefix common to all windows is computed once (a one-row forward pass) and tiled;
-    /// the divergent suffixes are then run as batched cached steps.
+    /// the divergent suffixes are then run as batched cached steps, one row per window.
     SharedPrefix,
-    /// [`SharedPrefix`](Self::SharedPrefix) when a fixed cost model says it is cheaper, else
-    /// [`Plain`](Self::Plain). The model compares one cached row-step, costing `decode_cost`
-    /// row-tokens of a forward pass, with the plain pass. The choice depends only on the
-    /// windows, so the same inputs always take the same path: the two paths agree only to float
-    /// rounding, and a choice made from timings would let the machine's load change the numbers
-    /// (the default, so that the same config and seed give the same numbers bit for bit).
+    /// The common prefix is computed once, then every distinct (position, prefix) below it
+    /// once, as batched cached steps over the nodes of the windows' prefix tree: rows that
+    /// share a prefix share its keys and values. Generalises [`SharedPrefix`](Self::SharedPrefix),
+    /// whose suffix rows it never exceeds.
+    PrefixTree,
+    /// [`PrefixTree`](Self::PrefixTree) when a fixed cost model says it is cheaper, else
+    /// [`Plain`](Self::Plain). The model charges a forward pass one unit per row-token and a
+    /// cached row-step `decode_cost` units, and compares `W * t` (plain) with `p + decode_cost
+    /// * nodes` (the tree: its shared prefix `p` once, then one cached step per node). It is a
+    /// function of the windows only, so the same inputs always take the same path: the paths
+    /// agree only to float rounding, and a choice made from timings would let the machine's load
+    /// change the numbers (the default, so that the same config and seed give the same numbers
+    /// bit for bit).
     Auto {
         /// Relative cost of a cached row-step.
         decode_cost: f64,
     },
+    /// The default until 2026-12-16: [`SharedPrefix`](Self::SharedPrefix) when `p +
+    /// decode_cost * W * (t - p) < W * t`, else [`Plain`](Self::Plain). Kept so that records
+    /// made before the prefix tree became the default can be replayed bit for bit, and so that
+    /// benchmarks can measure the change in one run.
+    AutoSharedPrefix {
+        /// Relative cost of a cached row-step.
+        decode_cost: f64,
+    },
     /// As [`Auto`](Self::Auto), but once both kinds of run have been timed their measured
-    /// per-row costs replace `decode_cost` (cached steps are less efficient per token: small
-    /// matrix products, and every step reads the whole cache, by a factor that depends on the
-    /// graph and the machine). Adapts to the machine, at the price of reproducibility: which
-    /// path a re-fill takes, and so the logits' last bits, then depend on timings.
+    /// per-row costs replace `decode_cost`. Adapts to the machine, at the price of
+    /// reproducibility: which path a re-fill takes, and so the logits' last bits, then depend
+    /// on timings.
     AutoMeasured {
         /// Relative cost of a cached row-step used until it has been measured.
         decode_cost: f64,
@@ -43,6 +58,28 @@ impl Default for RefillStrategy {
     }
 }
 
+impl std::fmt::Display for RefillStrategy {
+    /// A stable name for records' provenance: `plain`, `shared-prefix`, `prefix-tree`,
+    /// `auto-prefix-tree(decode_cost=2.5)`, `auto-shared-prefix(decode_cost=2.5)`,
+    /// `auto-measured-prefix-tree(decode_cost=2.5)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Plain => write!(f, "plain"),
+            Self::SharedPrefix => write!(f, "shared-prefix"),
+            Self::PrefixTree => write!(f, "prefix-tree"),
+            Self::Auto { decode_cost } => {
+                write!(f, "auto-prefix-tree(decode_cost={decode_cost})")
+            }
+            Self::AutoSharedPrefix { decode_cost } => {
+                write!(f, "auto-shared-prefix(decode_cost={decode_cost})")
+            }
+            Self::AutoMeasured { decode_cost } => {
+                write!(f, "auto-measured-prefix-tree(decode_cost={decode_cost})")
+            }
+        }
+    }
+}
+
 /// The graphs and counters a re-fill needs.
 pub(crate) struct Runner<'a> {
     pub prefill: &'a mut Session,
@@ -50,17 +87,6 @@ pub(crate) struct Runner<'a> {
     pub timings: &'a mut ModelTimings,
     pub dims: KvDims,
     pub vocab: usize,
-}
-
-fn common_prefix(windows: &[&[Token]]) -> usize {
-    let first = windows[0];
-    windows[1..].iter().fold(first.len(), |p, w| {
-        first[..p]
-            .iter()
-            .zip(w.iter())
-            .take_while(|(a, b)| a == b)
-            .count()
-    })
 }
 
 /// Measured cost of a cached row-step over a forward-pass row-token, once both were timed.
@@ -73,23 +99,57 @@ fn measured_ratio(t: &ModelTimings) -> Option<f64> {
     (prefill > 0.0).then(|| decode / prefill)
 }
 
-/// Whether a re-fill of `w` windows of `t` tokens sharing a `p`-token prefix runs the prefix
-/// once and the suffixes as cached steps.
-fn use_shared_prefix(
+/// How one re-fill runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Path {
+    Plain,
+    SharedPrefix,
+    Tree,
+}
+
+/// The cost model: plain `w * t` row-tokens against the tree's `p + ratio * nodes`.
+fn tree_is_cheaper(ratio: f64, w: usize, t: usize, p: usize, nodes: usize) -> bool {
+    (p as f64 + ratio * nodes as f64) < (w * t) as f64
+}
+
+/// The path a re-fill of `w` windows of `t` tokens, sharing a `p`-token prefix and with
+/// `nodes` prefix-tree nodes below it, takes under `strategy`.
+fn choose_path(
     strategy: RefillStrategy,
     timings: &ModelTimings,
     w: usize,
     t: usize,
     p: usize,
-) -> bool {
+    nodes: usize,
+) -> Path {
+    // Sharing needs a root to share (p > 0) and something below it.
     let possible = w > 1 && p > 0 && p < t;
-    let cheaper = |ratio: f64| (p as f64 + ratio * ((t - p) * w) as f64) < (w * t) as f64;
+    let tree_if = |cheaper: bool| {
+        if possible && cheaper {
+            Path::Tree
+        } else {
+            Path::Plain
+        }
+    };
     match strategy {
-        RefillStrategy::Plain => false,
-        RefillStrategy::SharedPrefix => possible,
-        RefillStrategy::Auto { decode_cost } => possible && cheaper(decode_cost),
+        RefillStrategy::Plain => Path::Plain,
+        RefillStrategy::SharedPrefix if possible => Path::SharedPrefix,
+        RefillStrategy::SharedPrefix => Path::Plain,
+        RefillStrategy::PrefixTree => tree_if(true),
+        RefillStrategy::Auto { decode_cost } => {
+            tree_if(tree_is_cheaper(decode_cost, w, t, p, nodes))
+        }
+        RefillStrategy::AutoSharedPrefix { decode_cost } => {
+            let rows = w * (t - p.min(t));
+            if possible && tree_is_cheaper(decode_cost, w, t, p, rows) {
+                Path::SharedPrefix
+            } else {
+                Path::Plain
+            }
+        }
         RefillStrategy::AutoMeasured { decode_cost } => {
-            possible && cheaper(measured_ratio(timings).unwrap_or(decode_cost))
+            let ratio = measured_ratio(timings).unwrap_or(decode_cost);
+            tree_if(tree_is_cheaper(ratio, w, t, p, nodes))
         }
     }
 }
@@ -105,11 +165,23 @@ pub(crate) fn refill(
     r.timings.refills += 1;
     let w = windows.len();
     let t = windows[0].len();
-    let p = if w > 1 { common_prefix(windows) } else { t };
-    let shared = use_shared_prefix(strategy, r.timings, w, t, p);
-    if !shared {
-        return run::prefill(r.prefill, r.timings, r.dims, r.vocab, windows, capacity);
+    let tree = PrefixTree::new(windows);
+    let p = tree.shared;
+    match choose_path(strategy, r.timings, w, t, p, tree.nodes()) {
+        Path::Plain => run::prefill(r.prefill, r.timings, r.dims, r.vocab, windows, capacity),
+        Path::SharedPrefix => shared_prefix(r, windows, p, capacity),
+        Path::Tree => prefix_tree(r, windows, &tree, capacity),
     }
+}
+
+/// The common prefix once, then every window's suffix as one cached row per window.
+fn shared_prefix(
+    r: &mut Runner<'_>,
+    windows: &[&[Token]],
+    p: usize,
+    capacity: usize,
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    let (w, t) = (windows.len(), windows[0].len());
     tracing::trace!(rows = w, window = t, shared = p, "shared-prefix refill");
     let (_, head) = run::prefill(
         r.prefill,
@@ -134,6 +206,46 @@ pub(crate) fn refill(
     Ok((logits, cache))
 }
 
+/// The common prefix once, then each level of the prefix tree as one cached step over its
+/// nodes; the cache rows are regathered only where the tree branches.
+fn prefix_tree(
+    r: &mut Runner<'_>,
+    windows: &[&[Token]],
+    tree: &PrefixTree,
+    capacity: usize,
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    tracing::trace!(
+        rows = windows.len(),
+        window = windows[0].len(),
+        shared = tree.shared,
+        nodes = tree.nodes(),
+        "prefix-tree refill"
+    );
+    let (mut logits, mut cache) = run::prefill(
+        r.prefill,
+        r.timings,
+        r.dims,
+        r.vocab,
+        &[&windows[0][..tree.shared]],
+        capacity,
+    )?;
+    for level in &tree.levels {
+        if !level.continues_in_place(cache.slots) {
+            cache = cache.gather(r.dims, &level.parents)?;
+        }
+        let (l, next) = run::decode(r.decode, r.timings, r.dims, r.vocab, cache, &level.tokens)?;
+        logits = l;
+        cache = next;
+    }
+    let leaves = &tree.leaf_of_window;
+    let identity = leaves.len() == cache.slots && leaves.iter().enumerate().all(|(i, &n)| i == n);
+    if !identity {
+        logits = logits.select(Axis(0), leaves);
+        cache = cache.gather(r.dims, leaves)?;
+    }
+    Ok((logits, cache))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,43 +264,76 @@ mod tests {
 
     #[test]
     fn auto_ignores_timings_and_measured_follows_them() {
-        // 64 windows of 100 tokens sharing 90: plain = 6400 row-tokens; shared at the fixed
-        // ratio 2.5 = 90 + 2.5 * 640 = 1690 (cheaper); at the measured 100 = 64090 (dearer).
-        let (w, t, p) = (64, 100, 90);
+        // 64 windows of 100 tokens sharing 90, 640 tree nodes below the root: plain = 6400
+        // row-tokens; the tree at the fixed ratio 2.5 = 90 + 2.5 * 640 = 1690 (cheaper); at the
+        // measured 100 = 64090 (dearer).
+        let (w, t, p, nodes) = (64, 100, 90, 640);
         let fixed = RefillStrategy::Auto { decode_cost: 2.5 };
         let measured = RefillStrategy::AutoMeasured { decode_cost: 2.5 };
         for timings in [ModelTimings::default(), slow_decode()] {
-            assert!(use_shared_prefix(fixed, &timings, w, t, p));
+            assert_eq!(choose_path(fixed, &timings, w, t, p, nodes), Path::Tree);
         }
-        assert!(use_shared_prefix(
-            measured,
-            &ModelTimings::default(),
-            w,
-            t,
-            p
-        ));
-        assert!(!use_shared_prefix(measured, &slow_decode(), w, t, p));
+        let idle = ModelTimings::default();
+        assert_eq!(choose_path(measured, &idle, w, t, p, nodes), Path::Tree);
+        let slow = slow_decode();
+        assert_eq!(choose_path(measured, &slow, w, t, p, nodes), Path::Plain);
         assert_eq!(RefillStrategy::default(), fixed);
+    }
+
+    #[test]
+    fn auto_counts_tree_nodes_not_suffix_rows() {
+        // 64 windows of 100 sharing 40: their suffixes are 64 * 60 = 3840 rows, which at 2.5
+        // cost 9640 > 6400 (plain wins); if they share most of their suffixes, as beams that
+        // descend from few ancestors do, 1000 tree nodes cost 40 + 2500 (the tree wins).
+        let auto = RefillStrategy::Auto { decode_cost: 2.5 };
+        let t = ModelTimings::default();
+        assert_eq!(choose_path(auto, &t, 64, 100, 40, 3840), Path::Plain);
+        assert_eq!(choose_path(auto, &t, 64, 100, 40, 1000), Path::Tree);
     }
 
     #[test]
     fn nothing_to_share_runs_plain() {
         // One window, no common prefix, or windows identical to the end: no shared pass.
+        let t = ModelTimings::default();
         for strategy in [
             RefillStrategy::SharedPrefix,
+            RefillStrategy::PrefixTree,
             RefillStrategy::Auto { decode_cost: 0.0 },
         ] {
-            let t = ModelTimings::default();
-            assert!(!use_shared_prefix(strategy, &t, 1, 10, 5));
-            assert!(!use_shared_prefix(strategy, &t, 4, 10, 0));
-            assert!(!use_shared_prefix(strategy, &t, 4, 10, 10));
+            assert_eq!(choose_path(strategy, &t, 1, 10, 5, 5), Path::Plain);
+            assert_eq!(choose_path(strategy, &t, 4, 10, 0, 40), Path::Plain);
+            assert_eq!(choose_path(strategy, &t, 4, 10, 10, 0), Path::Plain);
         }
-        assert!(!use_shared_prefix(
-            RefillStrategy::Plain,
-            &ModelTimings::default(),
-            4,
-            10,
-            5
-        ));
+        assert_eq!(
+            choose_path(RefillStrategy::Plain, &t, 4, 10, 5, 5),
+            Path::Plain
+        );
+        assert_eq!(
+            choose_path(RefillStrategy::SharedPrefix, &t, 4, 10, 5, 5),
+            Path::SharedPrefix
+        );
+    }
+
+    #[test]
+    fn provenance_names_are_stable() {
+        assert_eq!(
+            RefillStrategy::default().to_string(),
+            "auto-prefix-tree(decode_cost=2.5)"
+        );
+        assert_eq!(RefillStrategy::PrefixTree.to_string(), "prefix-tree");
+        assert_eq!(
+            RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 }.to_string(),
+            "auto-shared-prefix(decode_cost=2.5)"
+        );
+    }
+
+    #[test]
+    fn the_previous_default_chooses_as_before() {
+        // The rule of the default before the prefix tree: shared prefix iff
+        // p + 2.5 * w * (t - p) < w * t (64 x 100 sharing 90: 1690 < 6400; sharing 40: 9640).
+        let old = RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 };
+        let t = ModelTimings::default();
+        assert_eq!(choose_path(old, &t, 64, 100, 90, 1), Path::SharedPrefix);
+        assert_eq!(choose_path(old, &t, 64, 100, 40, 1), Path::Plain);
     }
 }

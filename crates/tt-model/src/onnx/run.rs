@@ -57,6 +57,7 @@ pub(crate) fn prefill(
     timings.prefill_time += spent;
     timings.prefill_runs += 1;
     timings.prefill_tokens += (w * t) as u64;
+    timings.prefill_attended += (w * t * (t + 1) / 2) as u64;
     let logits_v = take(&mut out, "logits")?;
     let keys = take(&mut out, "keys")?;
     let values = take(&mut out, "values")?;
@@ -135,6 +136,7 @@ pub(crate) fn decode(
     timings.decode_time += spent;
     timings.decode_runs += 1;
     timings.decode_rows += s as u64;
+    timings.decode_attended += (s * (position + 1)) as u64;
     let logits_v = take(&mut out, "logits")?;
     let keys = take(&mut out, "new_keys")?;
     let values = take(&mut out, "new_values")?;
