@@ -10,7 +10,7 @@
 //! the simple matching coefficient of the candidates' **generated** tokens (not the shared
 //! context: the prefix would add the same count to every pair and push `S` towards all-ones),
 //! kept incrementally by a [`SimilarityTracker`]. The problem solved is
-//! `min delta w'Sigma w + alpha w'w - mu'w` on the simplex (see `pbs-method.md` on the sign).
+//! `min delta w'Sigma w + alpha w'w - mu'w` on the simplex (see `docs/method.md` on the sign).
 //!
 //! Solver failures follow an explicit policy: try each of `retry_backends` in turn, then
 //! either fall back to TT's top-b prune for that step (`on_failure = "top_b"`) or stop with an

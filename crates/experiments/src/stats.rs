@@ -64,7 +64,8 @@ pub fn welch(a: &[f64], b: &[f64]) -> Option<Welch> {
     let t = (mean(a) - mean(b)) / se2.sqrt();
     let df = se2 * se2 / (va * va / (a.len() - 1) as f64 + vb * vb / (b.len() - 1) as f64);
     let dist = StudentsT::new(0.0, 1.0, df).ok()?;
-    let p = 2.0 * (1.0 - dist.cdf(t.abs()));
+    // The survival function, not `1 - cdf`: the latter rounds every p below ~1e-16 to 0.
+    let p = 2.0 * dist.sf(t.abs());
     Some(Welch {
         t,
         df,
@@ -169,6 +170,29 @@ mod tests {
             (w.p - (1.0 - t / (2.0 + t * t).sqrt())).abs() < 1e-10,
             "{w:?}"
         );
+    }
+
+    #[test]
+    fn welch_keeps_tiny_p_values() {
+        // Well-separated groups, where `2 * (1 - cdf)` gives exactly 0. Against scipy 1.17.1:
+        // stats.ttest_ind(a, b, equal_var=False) -> statistic=199.39219712882962,
+        // pvalue=5.1213976221123487e-20, df=10.42803293324075.
+        let a = [20.0, 20.1, 19.9, 20.2, 19.8, 20.05];
+        let b = [0.0, 0.3, -0.1, 0.2, -0.2, 0.1, -0.3];
+        let w = welch(&a, &b).unwrap();
+        assert!((w.t - 199.39219712882962).abs() < 1e-9, "{w:?}");
+        assert!((w.df - 10.42803293324075).abs() < 1e-9, "{w:?}");
+        assert!((w.p / 5.1213976221123487e-20 - 1.0).abs() < 1e-6, "{w:?}");
+        // df = 2 against the closed form of the t(2) tail without cancellation:
+        // P(|T| > t) = 1 - t / s = 2 / (s (s + t)), s = sqrt(2 + t^2); here t = 1e9 / sqrt(2),
+        // so p = 2e-18 to double precision.
+        let w = welch(&[0.0, 2.0], &[1e9, 1e9 + 2.0]).unwrap();
+        assert!((w.df - 2.0).abs() < 1e-12, "{w:?}");
+        let t = w.t.abs();
+        let s = (2.0 + t * t).sqrt();
+        let exact = 2.0 / (s * (s + t));
+        assert!(exact < 1e-17);
+        assert!((w.p / exact - 1.0).abs() < 1e-9, "{w:?} vs {exact}");
     }
 
     #[test]
