@@ -7,9 +7,16 @@ Every loader returns a list of episodes, each a dict of numpy arrays with T rows
 `terminals` marks a true environment termination, `timeouts` a truncation (time limit or the
 end of the data); at most the last step of an episode carries either flag.
 
+A step that carries both a termination and a truncation (an env that terminates on its
+time limit's last step) is a termination: `timeouts` is `truncations & ~terminations`.
+
 D4RL files are one flat table; episodes are split after every step flagged terminal or timeout,
 as D4RL's `sequence_dataset` and TT's loader do. Rows after the last flag form a final episode
-with no flag set (an incomplete episode; D4RL drops it, TT keeps it): `drop_incomplete` chooses.
+with no flag set (an incomplete episode; D4RL drops it, TT keeps it): `drop_incomplete` chooses,
+and every caller states its choice. Minari stores whole episodes, so the flag does not apply.
+
+This is the project's one dataset reader: data building, training (`tt.dataset`), calibration,
+held-out evaluation, `tt.convert` and `data.stalls` all read datasets through this module.
 """
 
 from __future__ import annotations
@@ -23,14 +30,28 @@ import numpy as np
 Episode = dict[str, np.ndarray]
 
 
-class DatasetFormatError(ValueError):
+class DatasetError(ValueError):
+    """A dataset path or its contents cannot be used (layout, shapes, values)."""
+
+
+class DatasetFormatError(DatasetError):
     """Raised when a file or directory is not a readable D4RL or Minari dataset."""
 
 
 def _require(group: h5py.Group, key: str, where: str) -> np.ndarray:
     if key not in group:
         raise DatasetFormatError(f"{where} has no {key!r} array (has {sorted(group.keys())})")
+    if not isinstance(group[key], h5py.Dataset):
+        raise DatasetFormatError(f"{where}: {key!r} is a group, not an array (dict spaces are not supported)")
     return group[key][()]
+
+
+def _open(path: Path) -> h5py.File:
+    """The HDF5 file at `path`, or DatasetFormatError naming it."""
+    try:
+        return h5py.File(path, "r")
+    except OSError as e:
+        raise DatasetFormatError(f"{path}: not a readable HDF5 file ({e})") from e
 
 
 def load_d4rl_hdf5(path: str | Path, drop_incomplete: bool = False) -> list[Episode]:
@@ -38,7 +59,7 @@ def load_d4rl_hdf5(path: str | Path, drop_incomplete: bool = False) -> list[Epis
     path = Path(path)
     if not path.is_file():
         raise DatasetFormatError(f"{path} does not exist")
-    with h5py.File(path, "r") as f:
+    with _open(path) as f:
         obs = _require(f, "observations", str(path))
         act = _require(f, "actions", str(path))
         rew = _require(f, "rewards", str(path))
@@ -87,52 +108,58 @@ def minari_data_file(dataset: str | Path) -> Path:
     for c in candidates:
         if c.is_file():
             return c
-    raise DatasetFormatError(f"no Minari main_data.hdf5 found for {dataset!r} (tried {candidates})")
+    missing = "" if p.exists() else f": {p} does not exist"
+    raise DatasetFormatError(f"no Minari main_data.hdf5 found for {str(dataset)!r}{missing} (tried {candidates})")
 
 
 def load_minari(dataset: str | Path) -> list[Episode]:
     """Read a Minari dataset (Box observations and actions) into episodes, in episode-id order."""
     path = minari_data_file(dataset)
     episodes = []
-    with h5py.File(path, "r") as f:
+    with _open(path) as f:
         names = [k for k in f.keys() if k.startswith("episode_")]
         try:
             names.sort(key=lambda k: int(k[len("episode_"):]))
         except ValueError as e:
             raise DatasetFormatError(f"{path}: unexpected group name in {names[:5]}") from e
+        if not names:
+            raise DatasetFormatError(f"{path}: no episode_<i> groups (has {sorted(f.keys())[:5]})")
         for name in names:
-            g = f[name]
-            where = f"{path}:{name}"
-            obs = _require(g, "observations", where)
-            if not isinstance(g["observations"], h5py.Dataset):
-                raise DatasetFormatError(f"{where}: dict observations are not supported")
-            rew = _require(g, "rewards", where).reshape(-1)
-            t = len(rew)
-            if len(obs) != t + 1:
-                raise DatasetFormatError(f"{where}: {len(obs)} observations for {t} steps (want T+1)")
-            term = _require(g, "terminations", where).astype(bool).reshape(t)
-            trunc = _require(g, "truncations", where).astype(bool).reshape(t)
-            episodes.append(
-                {
-                    "observations": obs[:-1].astype(np.float32),
-                    "next_observations": obs[1:].astype(np.float32),
-                    "actions": _require(g, "actions", where).astype(np.float32),
-                    "rewards": rew.astype(np.float32),
-                    "terminals": term,
-                    "timeouts": trunc & ~term,
-                }
-            )
+            episodes.append(_minari_episode(f[name], f"{path}:{name}"))
     return episodes
 
 
-def load(dataset: str | Path, drop_incomplete: bool = False) -> list[Episode]:
-    """Load either format: an `.hdf5`/`.h5` file with D4RL's flat keys, else a Minari dataset."""
+def _minari_episode(g: h5py.Group, where: str) -> Episode:
+    """One Minari episode group: T+1 observations, T actions, rewards, terminations, truncations."""
+    obs = _require(g, "observations", where)
+    act = _require(g, "actions", where)
+    rew = _require(g, "rewards", where).reshape(-1)
+    term = _require(g, "terminations", where).astype(bool).reshape(-1)
+    trunc = _require(g, "truncations", where).astype(bool).reshape(-1)
+    t = len(rew)
+    if len(obs) != t + 1 or len(act) != t or len(term) != t or len(trunc) != t:
+        raise DatasetFormatError(
+            f"{where}: expected T+1 observations and T actions/rewards/terminations/truncations, got "
+            f"{len(obs)}, {len(act)}, {t}, {len(term)}, {len(trunc)}"
+        )
+    return {
+        "observations": obs[:-1].astype(np.float32),
+        "next_observations": obs[1:].astype(np.float32),
+        "actions": act.astype(np.float32),
+        "rewards": rew.astype(np.float32),
+        "terminals": term,
+        "timeouts": trunc & ~term,
+    }
+
+
+def load(dataset: str | Path, *, drop_incomplete: bool) -> list[Episode]:
+    """Load either format: an HDF5 file with D4RL's flat keys, else a Minari dataset (its
+    directory, data/ folder, main_data.hdf5 or id). `drop_incomplete` applies to D4RL files."""
     p = Path(dataset)
-    if p.is_file() and p.suffix in (".hdf5", ".h5"):
-        with h5py.File(p, "r") as f:
-            flat = "observations" in f and isinstance(f["observations"], h5py.Dataset)
-        if flat:
-            return load_d4rl_hdf5(p, drop_incomplete=drop_incomplete)
+    if p.is_file():
+        with _open(p) as f:
+            minari = any(k.startswith("episode_") for k in f.keys())
+        return load_minari(p) if minari else load_d4rl_hdf5(p, drop_incomplete=drop_incomplete)
     return load_minari(dataset)
 
 

@@ -51,9 +51,10 @@ def summarize(episodes: list) -> dict:
 
 def dataset_rewards(path: Path) -> list:
     """Per-episode rewards of a Minari dataset directory or D4RL HDF5 file."""
-    from tt.dataset import load_episodes
+    from data.reader import load
 
-    return [e["rewards"] for e in load_episodes(str(path))]
+    # every row of the data counts, an incomplete last D4RL episode included
+    return [e["rewards"] for e in load(path, drop_incomplete=False)]
 
 
 def iter_records(results: Path, dataset: str | None):

@@ -121,7 +121,7 @@ def test_convert_round_trip(tt_checkpoint, tmp_path):
     for key, t in states[12].items():
         assert torch.equal(blob["state_dict"][key], t), key
     # edges: TT's rule on TT's rows (its loader drops the flat file's last row), computed here directly
-    eps = load_episodes(data)
+    eps = load_episodes(data, drop_incomplete=False)
     eps[-1] = {k: v[:-1] for k, v in eps[-1].items()}
     rows = np.concatenate([joined_rows(e, 0.99, -100.0) for e in eps])
     assert rows.shape[0] == sum(len(e["rewards"]) for e in episodes) - 1

@@ -233,7 +233,7 @@ def write_d4rl(path: Path, with_timeouts: bool = True, with_next: bool = True) -
 def test_reader_splits_d4rl_file(tmp_path):
     # Compared against: D4RL's split rule (end after terminals | timeouts) on known flags.
     data = write_d4rl(tmp_path / "d.hdf5")
-    eps = reader.load(tmp_path / "d.hdf5")
+    eps = reader.load(tmp_path / "d.hdf5", drop_incomplete=False)
     assert [len(e["rewards"]) for e in eps] == [5, 5, 3]
     assert eps[0]["terminals"][-1] and not eps[0]["timeouts"].any()
     assert eps[1]["timeouts"][-1] and not eps[1]["terminals"].any()
@@ -257,7 +257,7 @@ def test_reader_d4rl_without_timeouts_and_bad_files(tmp_path):
     with pytest.raises(reader.DatasetFormatError, match="'actions'"):
         reader.load_d4rl_hdf5(tmp_path / "bad.hdf5")
     with pytest.raises(reader.DatasetFormatError, match="no Minari"):
-        reader.load(tmp_path / "nowhere")
+        reader.load(tmp_path / "nowhere", drop_incomplete=False)
 
 
 def test_rollback_manifest_after_a_kill():

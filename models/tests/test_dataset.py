@@ -16,8 +16,8 @@ from tt.dataset import (
 
 
 def test_minari_and_d4rl_give_the_same_episodes(synthetic_dataset, tmp_path):
-    a = load_episodes(synthetic_dataset)
-    b = load_episodes(write_d4rl(tmp_path / "flat.hdf5", synthetic_episodes()))
+    a = load_episodes(synthetic_dataset, drop_incomplete=False)
+    b = load_episodes(write_d4rl(tmp_path / "flat.hdf5", synthetic_episodes()), drop_incomplete=False)
     assert len(a) == len(b) == 6
     for x, y in zip(a, b):
         for k in ("observations", "actions", "rewards", "terminals", "timeouts"):
@@ -39,7 +39,7 @@ def test_value_targets_direct_sum_and_penalty():
 
 
 def test_windows_match_tt_getitem(synthetic_dataset):
-    eps = load_episodes(synthetic_dataset)
+    eps = load_episodes(synthetic_dataset, drop_incomplete=False)
     disc = fit_discretizer(eps, 10)
     seq = 4
     w = make_windows(eps, disc, seq_len=seq)
@@ -69,7 +69,7 @@ def test_split_and_errors(tmp_path):
     with pytest.raises(DatasetError):
         split_episodes(1, 0.1, 0)
     with pytest.raises(DatasetError, match="does not exist"):
-        load_episodes(tmp_path / "nope")
+        load_episodes(tmp_path / "nope", drop_incomplete=False)
     (tmp_path / "empty").mkdir()
     with pytest.raises(DatasetError, match="main_data.hdf5"):
-        load_episodes(tmp_path / "empty")
+        load_episodes(tmp_path / "empty", drop_incomplete=False)

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from .dataset import load_episodes, make_windows
+from .dataset import TRAINING_DROP_INCOMPLETE, load_episodes, make_windows
 from .discretizer import QuantileDiscretizer
 from .export import load_state
 
@@ -138,7 +138,8 @@ def load_heldout(model_dir: Path, dataset: Path, max_windows: int) -> HeldOut:
         raise CalibrationError(f"{model_dir}/state.pt has no held-out split: use a model made by tt.train")
     cfg = training["config"]
     model = load_state(model_dir / "state.pt")
-    episodes = load_episodes(dataset)
+    # the episodes exactly as tt.train read them: the split is a list of their indices
+    episodes = load_episodes(dataset, drop_incomplete=TRAINING_DROP_INCOMPLETE)
     held = [episodes[i] for i in training["heldout_episodes"]]
     disc = QuantileDiscretizer(np.asarray(blob["bin_edges"]).T)
     windows = make_windows(held, disc, cfg["discount"], cfg["penalty"], cfg["seq_len"])

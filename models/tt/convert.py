@@ -137,8 +137,9 @@ def gpt_config(model_cfg: dict) -> GPTConfig:
 
 def tt_episodes(dataset: Path) -> list:
     """Episodes as TT's D4RL loader sees them: it iterates rows 0..N-2, so a flat file's last row
-    is dropped (split at terminals and timeouts, as in our loader)."""
-    episodes = load_episodes(dataset)
+    is dropped (split at terminals and timeouts, as in our loader). TT keeps the incomplete last
+    episode (rows after the last flag), so it is kept here too."""
+    episodes = load_episodes(dataset, drop_incomplete=False)
     if dataset.is_file() and episodes:
         last = episodes[-1]
         episodes[-1] = {k: v[:-1] for k, v in last.items()}

@@ -1,7 +1,8 @@
-"""Training data for TT: episodes from Minari or D4RL HDF5, and TT's windows of 10 transitions.
+"""Training data for TT: episodes read by `data.reader`, and TT's windows of 10 transitions.
 
-An episode is a dict of numpy arrays with T rows: observations [T, K], actions [T, M],
-rewards [T], terminals [T] (true termination) and timeouts [T] (truncation). Minari stores T+1
+Episodes come from the project's one reader (`data.reader.load`): dicts of numpy arrays with T
+rows, observations [T, K], actions [T, M], rewards [T] (float32), terminals [T] (true
+termination) and timeouts [T] (truncation, never set on a terminal step). Minari stores T+1
 observations; the last one (the state after the final step) is not part of any transition and
 is dropped.
 
@@ -18,100 +19,38 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
+
+from data.reader import DatasetError, DatasetFormatError, Episode, load, minari_data_file
 
 from .discretizer import QuantileDiscretizer
 
-Episode = dict[str, np.ndarray]
+__all__ = ["DatasetError", "DatasetFormatError", "Episode", "TRAINING_DROP_INCOMPLETE", "load_episodes",
+           "dataset_sha256", "value_targets", "joined_rows", "Windows", "make_windows", "fit_discretizer",
+           "split_episodes"]
+
+# Training's rule for a D4RL flat file's incomplete last episode (the rows after its last
+# terminal or timeout): kept, as TT's loader keeps it. Training only reads `terminals` (the
+# penalty), so those rows are treated exactly like a truncated episode, which is what they are
+# (cut by the data budget). Calibration and held-out evaluation must use the same rule: the
+# episode split tt.train records is a list of episode indices. Minari datasets (ours) store
+# whole episodes, so the rule does not change them.
+TRAINING_DROP_INCOMPLETE = False
 
 
-class DatasetError(ValueError):
-    """A dataset path or its contents cannot be used for training (layout, shapes, values)."""
-
-
-def _array(group, key: str, where: str) -> np.ndarray:
-    if key not in group:
-        raise DatasetError(f"{where}: no {key!r} array (has {sorted(group.keys())})")
-    return group[key][()]
-
-
-def _minari_file(path: Path) -> Path:
-    for candidate in (path, path / "main_data.hdf5", path / "data" / "main_data.hdf5"):
-        if candidate.is_file():
-            return candidate
-    raise DatasetError(f"{path}: no Minari data file (expected <dataset>/data/main_data.hdf5)")
-
-
-def load_minari(path: str | Path) -> list[Episode]:
-    """Episodes of a Minari dataset (its directory, data/ folder or main_data.hdf5)."""
-    file = _minari_file(Path(path))
-    episodes = []
-    with h5py.File(file, "r") as f:
-        names = sorted((k for k in f if k.startswith("episode_")), key=lambda k: int(k.split("_")[1]))
-        if not names:
-            raise DatasetError(f"{file}: no episode_<i> groups")
-        for name in names:
-            g, where = f[name], f"{file}:{name}"
-            obs = _array(g, "observations", where)
-            act = _array(g, "actions", where)
-            rew = _array(g, "rewards", where).reshape(-1)
-            term = _array(g, "terminations", where).astype(bool).reshape(-1)
-            trunc = _array(g, "truncations", where).astype(bool).reshape(-1)
-            t = len(rew)
-            if len(obs) != t + 1 or len(act) != t or len(term) != t or len(trunc) != t:
-                raise DatasetError(
-                    f"{where}: expected T+1 observations and T actions/rewards/flags, got "
-                    f"{len(obs)}, {len(act)}, {t}, {len(term)}, {len(trunc)}"
-                )
-            episodes.append(
-                {"observations": obs[:t], "actions": act, "rewards": rew, "terminals": term, "timeouts": trunc}
-            )
-    return episodes
-
-
-def load_d4rl(path: str | Path) -> list[Episode]:
-    """Episodes of a flat D4RL HDF5 file, split after every terminal or timeout (as TT's loader).
-
-    Rows after the last flag form a final episode (TT keeps it)."""
-    path = Path(path)
-    with h5py.File(path, "r") as f:
-        obs = _array(f, "observations", str(path))
-        act = _array(f, "actions", str(path))
-        rew = _array(f, "rewards", str(path)).reshape(-1)
-        term = _array(f, "terminals", str(path)).astype(bool).reshape(-1)
-        tout = f["timeouts"][()].astype(bool).reshape(-1) if "timeouts" in f else np.zeros(len(rew), bool)
-    n = len(rew)
-    for name, arr in (("observations", obs), ("actions", act), ("terminals", term), ("timeouts", tout)):
-        if len(arr) != n:
-            raise DatasetError(f"{path}: {name} has {len(arr)} rows, rewards has {n}")
-    ends = np.flatnonzero(term | tout) + 1
-    starts = np.r_[0, ends]
-    stops = np.r_[ends, n]
-    return [
-        {"observations": obs[a:b], "actions": act[a:b], "rewards": rew[a:b], "terminals": term[a:b],
-         "timeouts": tout[a:b] & ~term[a:b]}
-        for a, b in zip(starts, stops)
-        if b > a
-    ]
-
-
-def load_episodes(path: str | Path) -> list[Episode]:
-    """Minari dataset directory or file, or D4RL flat HDF5 file (told apart by their keys)."""
+def load_episodes(path: str | Path, *, drop_incomplete: bool) -> list[Episode]:
+    """Episodes of a Minari dataset (directory, data/ folder or main_data.hdf5) or a D4RL flat
+    HDF5 file, through `data.reader.load`; `drop_incomplete` is the D4RL last-episode rule."""
     path = Path(path)
     if not path.exists():
-        raise DatasetError(f"{path} does not exist")
-    if path.is_dir():
-        return load_minari(path)
-    with h5py.File(path, "r") as f:
-        minari = any(k.startswith("episode_") for k in f)
-    return load_minari(path) if minari else load_d4rl(path)
+        raise DatasetFormatError(f"{path} does not exist")
+    return load(path, drop_incomplete=drop_incomplete)
 
 
 def dataset_sha256(path: str | Path) -> str:
     """sha256 of the HDF5 file that holds the data (the Minari main_data.hdf5 for a directory)."""
     path = Path(path)
-    file = _minari_file(path) if path.is_dir() else path
+    file = minari_data_file(path) if path.is_dir() else path
     h = hashlib.sha256()
     with open(file, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):

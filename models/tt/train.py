@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from .dataset import (
+    TRAINING_DROP_INCOMPLETE,
     dataset_sha256,
     fit_discretizer,
     load_episodes,
@@ -157,7 +158,7 @@ class Trainer:
 
     def __init__(self, dataset: Path, out: Path, cfg: TrainConfig, device: str = "cpu"):
         self.dataset, self.out, self.cfg, self.device = Path(dataset), Path(out), cfg, torch.device(device)
-        episodes = load_episodes(self.dataset)
+        episodes = load_episodes(self.dataset, drop_incomplete=TRAINING_DROP_INCOMPLETE)
         ckpt_path = self.out / "checkpoint.pt"
         self.ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False) if ckpt_path.exists() else None
         # fields added after a checkpoint was written take their defaults (the old behaviour)
