@@ -9,7 +9,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from tt.export import cache_input_names, decode_step, sha256_file
+from tt.export import GRAPHS, ExportError, cache_input_names, decode_step, sha256_file
 
 TOL = 1e-4
 
@@ -83,15 +83,18 @@ def test_model_json_matches_graphs(exported, small_model):
     model, edges = small_model
     meta = json.loads((exported / "model.json").read_text())
     c = model.cfg
-    assert meta["format_version"] == 2
+    assert meta["format_version"] == 3
     assert (meta["observation_dim"], meta["action_dim"], meta["vocab_size"]) == (3, 2, 10)
     assert meta["transition_dim"] == 7 and meta["block_size"] == 69
     assert (meta["n_layer"], meta["n_head"], meta["n_embd"]) == (c.n_layer, c.n_head, c.n_embd)
     assert np.array_equal(np.array(meta["bin_edges"]), edges)
     assert meta["temperature"] == {"reward": 1.0, "value": 1.0}
-    for g in ("prefill", "decode"):
+    assert sorted(meta["graphs"]) == ["decode", "extend", "prefill"]
+    for g in GRAPHS:
+        assert meta["graphs"][g]["file"] == f"{g}.onnx"
         assert meta["graphs"][g]["sha256"] == sha256_file(exported / meta["graphs"][g]["file"])
     assert meta["training"]["onnx_max_abs_diff"] <= TOL
+    assert "previous_export" not in meta
 
 
 def run_cli(*args):
@@ -159,31 +162,69 @@ def test_decode_has_no_op_copying_the_cache(exported, small_model, tmp_path):
                 assert int(np.prod(shape)) < cache_elems, (e["name"], e["args"]["op_name"], shape)
 
 
-def test_reexport_cli_keeps_metadata(exported, tmp_path):
-    """`python -m tt.export --model DIR` rewrites the graphs and keeps model.json's other fields."""
+def format_2_copy(exported, model_dir):
+    """A format-2-style directory: the export without extend.onnx, format_version 2, an old
+    decode graph (its bytes and hash stand for the graph being replaced)."""
     import shutil
 
-    model_dir = tmp_path / "m"
     shutil.copytree(exported, model_dir)
+    (model_dir / "extend.onnx").unlink()
+    (model_dir / "decode.onnx").write_bytes(b"old")
     meta = json.loads((model_dir / "model.json").read_text())
-    meta["format_version"] = 1
+    meta["format_version"] = 2
+    del meta["graphs"]["extend"]
+    meta["graphs"]["decode"]["sha256"] = sha256_file(model_dir / "decode.onnx")
     meta["temperature"] = {"reward": 0.5, "value": 2.0}
     meta["calibration"] = {"note": "kept"}
     (model_dir / "model.json").write_text(json.dumps(meta))
-    (model_dir / "decode.onnx").write_bytes(b"old")
+    return meta
+
+
+def test_reexport_cli_of_format_2_keeps_metadata_and_weights(exported, tmp_path):
+    """`python -m tt.export --model DIR` on a format-2 directory writes all three graphs, keeps
+    model.json's other fields, records the replaced graphs' hashes and leaves state.pt byte-equal."""
+    model_dir = tmp_path / "m"
+    meta = format_2_copy(exported, model_dir)
+    state = (model_dir / "state.pt").read_bytes()
     r = run_cli("tt.export", "--model", str(model_dir))
     assert r.returncode == 0, r.stderr
     new = json.loads((model_dir / "model.json").read_text())
-    assert new["format_version"] == 2
+    assert new["format_version"] == 3
+    assert new["previous_export"] == {"format_version": 2, "graphs": meta["graphs"]}
     assert new["temperature"] == {"reward": 0.5, "value": 2.0} and new["calibration"] == {"note": "kept"}
-    assert new["bin_edges"] == meta["bin_edges"]
-    for g in ("prefill", "decode"):
-        assert new["graphs"][g]["sha256"] == sha256_file(model_dir / f"{g}.onnx")
+    assert new["bin_edges"] == meta["bin_edges"] and new["dataset"] == meta["dataset"]
+    for g in GRAPHS:
+        assert new["graphs"][g] == {"file": f"{g}.onnx", "sha256": sha256_file(model_dir / f"{g}.onnx")}
+    assert (model_dir / "decode.onnx").read_bytes() != b"old"
+    assert new["training"]["onnx_max_abs_diff"] <= TOL  # the new graphs passed the parity check
+    assert (model_dir / "state.pt").read_bytes() == state
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]  # the scratch directory is gone
 
 
+def test_reexport_refuses_when_the_weights_change(exported, tmp_path, monkeypatch):
+    """Unit test of the guard: an export step that rewrote state.pt fails the re-export, and the
+    directory's graphs and model.json stay as they were. (The export itself is replaced by one
+    that only touches state.pt.)"""
+    import tt.export
+
+    model_dir = tmp_path / "m"
+    format_2_copy(exported, model_dir)
+    before = {p.name: p.read_bytes() for p in model_dir.iterdir() if p.name != "state.pt"}
+
+    def rewriting_export(model, out_dir, *args, **kwargs):
+        with open(model_dir / "state.pt", "ab") as f:
+            f.write(b"\0")
+        return {}
+
+    monkeypatch.setattr(tt.export, "export_model", rewriting_export)
+    with pytest.raises(ExportError, match="state.pt changed"):
+        tt.export.reexport(model_dir)
+    assert {p.name: p.read_bytes() for p in model_dir.iterdir() if p.name != "state.pt"} == before
+
+
 def test_decode_bench_writes_the_slot_and_profiles(exported):
-    """tt.decode_bench runs a format-2 model and its profile has the graph's matrix products."""
+    """tt.decode_bench runs the current export (format 2's decode graph); its profile has the
+    graph's matrix products."""
     from tt.decode_bench import measure
 
     ms, per_op = measure(exported, batch=2, position=3, threads=1, reps=2)

@@ -1,4 +1,5 @@
-"""Export a GPT to the directory format of docs/model-format.md: prefill.onnx, decode.onnx, model.json.
+"""Export a GPT to the directory format of docs/model-format.md: prefill.onnx, decode.onnx,
+extend.onnx, model.json.
 
 The graphs are checked against the PyTorch full-window forward with ONNX Runtime before
 model.json is written, so a directory with a model.json has passed that check.
@@ -18,7 +19,8 @@ from torch import nn
 
 from .model import GPT
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+GRAPHS = ("prefill", "decode", "extend")
 OPSET = 20
 PARITY_TOL = 1e-4
 
@@ -49,8 +51,17 @@ class DecodeGraph(nn.Module):
         return self.model.decode(token, position, cache_keys, cache_values)
 
 
+class ExtendGraph(nn.Module):
+    def __init__(self, model: GPT):
+        super().__init__()
+        self.model = model
+
+    def forward(self, tokens, position, cache_keys: list, cache_values: list):
+        return self.model.extend(tokens, position, cache_keys, cache_values)
+
+
 def cache_input_names(n_layer: int) -> list[str]:
-    """Decode inputs holding the cache, in graph order: every layer's keys, then its values."""
+    """Decode / extend inputs holding the cache, in graph order: every layer's keys, then its values."""
     return [f"cache_keys_{i}" for i in range(n_layer)] + [f"cache_values_{i}" for i in range(n_layer)]
 
 
@@ -69,7 +80,7 @@ def _cache_shape(model: GPT, batch: int, capacity: int):
 
 
 def export_graphs(model: GPT, out_dir: Path) -> None:
-    """Trace both graphs with dynamic batch (and window length / cache capacity) and save them."""
+    """Trace the three graphs with dynamic batch (and window length / cache capacity) and save them."""
     model = model.eval()
     c = model.cfg
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -110,6 +121,23 @@ def export_graphs(model: GPT, out_dir: Path) -> None:
             verbose=False,
         )
         prog.save(str(out_dir / "decode.onnx"))
+        # a chunk of T != C new tokens at a position > 1, so no size is specialised on
+        prog = torch.onnx.export(
+            ExtendGraph(model),
+            (tokens, torch.tensor([3], dtype=torch.int64), ck, [x.clone() for x in ck]),
+            dynamo=True,
+            opset_version=OPSET,
+            input_names=["tokens", "position", *cache_input_names(c.n_layer)],
+            output_names=["logits", "new_keys", "new_values"],
+            dynamic_shapes={
+                "tokens": {0: batch, 1: seq},
+                "position": None,
+                "cache_keys": per_layer,
+                "cache_values": per_layer,
+            },
+            verbose=False,
+        )
+        prog.save(str(out_dir / "extend.onnx"))
 
 
 def _session(path: Path):
@@ -135,10 +163,39 @@ def decode_step(session, token: np.ndarray, position: int, ck: np.ndarray, cv: n
     return logits, nk, nv
 
 
-def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_TOL) -> float:
-    """Compare ORT prefill and token-by-token decode logits with the PyTorch forward.
+def extend_step(session, tokens: np.ndarray, position: int, ck: np.ndarray, cv: np.ndarray):
+    """Runs extend.onnx on stacked caches [L, B, H, C, hd] and writes the T new slots into them.
 
-    Returns the largest absolute difference; raises ExportError above `tol`.
+    The host-side half of the extend contract: returns (logits, new_keys, new_values).
+    """
+    n_layer, t = ck.shape[0], tokens.shape[1]
+    feed = {"tokens": tokens, "position": np.array([position], dtype=np.int64)}
+    feed.update(zip(cache_input_names(n_layer), [*ck, *cv]))
+    logits, nk, nv = session.run(None, feed)
+    ck[:, :, :, position : position + t] = nk
+    cv[:, :, :, position : position + t] = nv
+    return logits, nk, nv
+
+
+def extend_cases(transition_dim: int, block_size: int) -> list[tuple[int, int]]:
+    """(position, T) splits of a window the extend check covers, all with position >= 1.
+
+    One token; a chunk ending on a value token; one starting on it; one spanning a value
+    token and the transition boundary after it; one longer than a transition; the rest of the
+    window after its first token; the last tokens of a full window.
+    """
+    d, n = transition_dim, block_size
+    cases = [(d + 2, 1), (d + 1, d - 1), (d - 1, 2), (d - 3, 5), (d + 3, d + 4), (1, n - 1), (n - d, d)]
+    return [(p, t) for p, t in cases if p >= 1 and t >= 1 and p + t <= n]
+
+
+def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_TOL) -> float:
+    """Compare ORT prefill, token-by-token decode and chunked extend with the PyTorch forward.
+
+    Extend runs after an ORT prefill of the first `position` tokens, with junk in the cache
+    slots it must ignore, at each split of `extend_cases`; its logits and new keys / values are
+    compared with the full-window forward and prefill, and at T = 1 with decode.onnx too.
+    Returns the largest absolute difference over all graphs; raises ExportError above `tol`.
     """
     model = model.eval()
     c = model.cfg
@@ -163,6 +220,25 @@ def verify_graphs(model: GPT, out_dir: Path, seed: int = 0, tol: float = PARITY_
         worst = max(worst, float(np.abs(out - ref[:, p]).max()))
     worst = max(worst, float(np.abs(ck[:, :, :, :t] - keys).max()))
     worst = max(worst, float(np.abs(cv[:, :, :, :t] - values).max()))
+
+    extend = _session(out_dir / "extend.onnx")
+    rng = np.random.default_rng(seed + 1)
+    for i, (p, n) in enumerate(extend_cases(c.transition_dim, t)):
+        cap = p + n + 3 * (i % 2)  # exactly position + T, or junk slots above it
+        _, pk, pv = prefill.run(None, {"tokens": tokens[:, :p].numpy()})
+        shape = (c.n_layer, *_cache_shape(model, b, cap))
+        ck = rng.standard_normal(shape).astype(np.float32) * 100
+        cv = rng.standard_normal(shape).astype(np.float32) * 100
+        ck[:, :, :, :p], cv[:, :, :, :p] = pk, pv
+        if n == 1:
+            one = decode_step(decode, tokens[:, p : p + 1].numpy(), p, ck.copy(), cv.copy())
+        out, nk, nv = extend_step(extend, tokens[:, p : p + n].numpy(), p, ck, cv)
+        worst = max(worst, float(np.abs(out - ref[:, p : p + n]).max()))
+        worst = max(worst, float(np.abs(nk - keys[:, :, :, p : p + n]).max()))
+        worst = max(worst, float(np.abs(nv - values[:, :, :, p : p + n]).max()))
+        if n == 1:
+            worst = max(worst, float(np.abs(out[:, 0] - one[0]).max()))
+            worst = max(worst, float(np.abs(nk - one[1]).max()), float(np.abs(nv - one[2]).max()))
     if not worst <= tol:
         raise ExportError(f"ONNX logits differ from PyTorch by {worst:.3g} (> {tol})")
     log.info("ONNX parity: max |diff| = %.3g", worst)
@@ -213,7 +289,7 @@ def write_model_json(
         "training": training or {},
         "graphs": {
             g: {"file": f"{g}.onnx", "sha256": sha256_file(out_dir / f"{g}.onnx")}
-            for g in ("prefill", "decode")
+            for g in GRAPHS
         },
     }
     (out_dir / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
@@ -252,8 +328,10 @@ def reexport(model_dir: Path | str) -> dict:
 
     Keeps every field of the existing model.json (bin edges, temperatures, dataset, training,
     and anything a later pass added); only the format version, the graphs' hashes and the parity
-    figure change. The new graphs are built and checked in a scratch directory first, so a
-    failed re-export leaves the old model untouched.
+    figure change, and `previous_export` records the format version and graphs (with their
+    sha256s) it replaces. The weights are only read: state.pt must be byte-equal afterwards.
+    The new graphs are built and checked in a scratch directory first, so a failed re-export
+    leaves the old model untouched.
     """
     import shutil
     import tempfile
@@ -263,7 +341,9 @@ def reexport(model_dir: Path | str) -> dict:
     if not meta_path.exists():
         raise ExportError(f"{meta_path} does not exist: nothing to re-export")
     old = json.loads(meta_path.read_text())
-    model = load_state(model_dir / "state.pt")
+    state = model_dir / "state.pt"
+    state_sha = sha256_file(state)
+    model = load_state(state)
     c = model.cfg
     for key, have in [
         ("vocab_size", c.vocab_size),
@@ -289,8 +369,14 @@ def reexport(model_dir: Path | str) -> dict:
             dataset=old.get("dataset"),
             training=old.get("training"),
         )
-        meta = {**old, **meta}
-        for g in ("prefill", "decode"):
+        meta = {
+            **old,
+            **meta,
+            "previous_export": {"format_version": old.get("format_version"), "graphs": old.get("graphs")},
+        }
+        if sha256_file(state) != state_sha:
+            raise ExportError(f"{state} changed during the re-export: the weights must stay untouched")
+        for g in GRAPHS:
             shutil.copyfile(tmp / f"{g}.onnx", model_dir / f"{g}.onnx")
     meta_path.write_text(json.dumps(meta, indent=1) + "\n")
     return meta

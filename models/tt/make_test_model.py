@@ -3,7 +3,7 @@
 Used by the Rust tests and benchmarks as a real ONNX model with known PyTorch reference:
     PYTHONPATH=models python -m tt.make_test_model --out DIR --observation-dim 3 --action-dim 2 \
         --vocab 10 --layers 2 --heads 2 --embd 32 --seed 0
-DIR receives model.json, prefill.onnx, decode.onnx and state.pt (state_dict + config).
+DIR receives model.json, prefill.onnx, decode.onnx, extend.onnx and state.pt (state_dict + config).
 """
 
 from __future__ import annotations

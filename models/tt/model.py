@@ -3,9 +3,10 @@
 Two forward paths share the weights:
   * `forward` is TT's own full-window pass (pad to whole transitions, per-dimension head), used
     for training and as the reference the exported graphs are checked against;
-  * `prefill` / `decode` are the cached path the ONNX export traces: the prefill returns every
-    layer's keys and values, the decode step reads a fixed-capacity cache and returns only the
-    new token's keys and values.
+  * `prefill` / `decode` / `extend` are the cached path the ONNX export traces: the prefill
+    returns every layer's keys and values, the decode step reads a fixed-capacity cache and
+    returns only the new token's keys and values, and the extend step does the same for T new
+    tokens per row at once (a chunked prefill against a past cache).
 """
 
 from __future__ import annotations
@@ -122,6 +123,28 @@ class CausalSelfAttention(nn.Module):
         y = y.transpose(1, 2).contiguous().view(b, 1, c)
         return self.proj(y), k, v
 
+    def extend(self, x, past_allowed, new_allowed, cache_k, cache_v):
+        """T new tokens per row against a fixed-capacity cache, without writing it.
+
+        x: [B, T, E]; past_allowed: [C] bool (cache slots every new token may attend to);
+        new_allowed: [T, T] bool (new token j may attend to new token i: i <= j, not a value
+        position); cache_k/v: [B, H, C, hd]. As in `step`, the new tokens' scores are T columns
+        next to the C cache scores, so the cache is only read. Returns (y [B, T, E], k, v
+        [B, H, T, hd]).
+        """
+        b, t, c = x.shape
+        k, q, v = self._heads(self.key, x), self._heads(self.query, x), self._heads(self.value, x)
+        scale = 1.0 / math.sqrt(k.size(-1))
+        att_past = (q @ cache_k.transpose(-2, -1)) * scale  # [B, H, T, C]
+        att_past = att_past.masked_fill(~past_allowed.view(1, 1, 1, -1), float("-inf"))
+        att_new = (q @ k.transpose(-2, -1)) * scale  # [B, H, T, T]
+        att_new = att_new.masked_fill(~new_allowed.view(1, 1, t, t), float("-inf"))
+        att = F.softmax(torch.cat([att_past, att_new], dim=-1), dim=-1)
+        cap = cache_k.shape[2]
+        y = att[..., :cap] @ cache_v + att[..., cap:] @ v
+        y = y.transpose(1, 2).contiguous().view(b, t, c)
+        return self.proj(y), k, v
+
 
 class Block(nn.Module):
     def __init__(self, cfg: GPTConfig):
@@ -143,6 +166,11 @@ class Block(nn.Module):
 
     def step(self, x, past_allowed, self_allowed, cache_k, cache_v):
         y, k, v = self.attn.step(self.ln1(x), past_allowed, self_allowed, cache_k, cache_v)
+        x = x + y
+        return x + self.mlp(self.ln2(x)), k, v
+
+    def extend(self, x, past_allowed, new_allowed, cache_k, cache_v):
+        y, k, v = self.attn.extend(self.ln1(x), past_allowed, new_allowed, cache_k, cache_v)
         x = x + y
         return x + self.mlp(self.ln2(x)), k, v
 
@@ -256,4 +284,32 @@ class GPT(nn.Module):
         x = self.ln_f(x)  # [B, 1, E]
         w = self.head.weight[position % d]  # [1, V+1, E]
         logits = torch.einsum("be,ve->bv", x[:, 0, :], w[0])
+        return logits, torch.stack(new_k), torch.stack(new_v)
+
+    def extend(self, tokens, position, cache_keys, cache_values):
+        """T new tokens per row at window positions `position .. position+T-1` against the cache.
+
+        tokens: [B, T]; position: [1] int64, the window position of `tokens[:, 0]`;
+        cache_keys / cache_values: one [B, H, C, hd] tensor per layer (C >= position + T), only
+        read; slots at and above `position` are ignored. Returns the logits [B, T, V+1] after
+        each new token and the new tokens' keys and values [L, B, H, T, hd]; the caller writes
+        them into its cache at slots `position .. position+T-1`.
+        """
+        d = self.transition_dim
+        t = tokens.shape[1]
+        cap = cache_keys[0].shape[2]
+        new = torch.arange(t, device=tokens.device)
+        pos = new + position  # [T] window positions of the new tokens
+        x = self.tok_emb(self.offset_tokens(tokens, position)) + self.pos_emb[:, pos, :]
+        slots = torch.arange(cap, device=tokens.device)
+        past_allowed = (slots < position) & (slots % d != d - 1)  # [C]
+        new_allowed = (new.view(1, t) <= new.view(t, 1)) & (pos % d != d - 1).view(1, t)  # [T, T]
+        new_k, new_v = [], []
+        for i, block in enumerate(self.blocks):
+            x, k, v = block.extend(x, past_allowed, new_allowed, cache_keys[i], cache_values[i])
+            new_k.append(k)
+            new_v.append(v)
+        x = self.ln_f(x)  # [B, T, E]
+        w = self.head.weight[pos % d]  # [T, V+1, E]
+        logits = torch.einsum("bte,tve->btv", x, w)
         return logits, torch.stack(new_k), torch.stack(new_v)

@@ -24,6 +24,11 @@ impl ModelPool {
         }
     }
 
+    /// The options every model of the pool loads with.
+    pub fn options(&self) -> &OnnxOptions {
+        &self.options
+    }
+
     /// An idle model of `dir`, or a freshly loaded one; its hash must be `hash` (the hash the
     /// config was validated with), so a model changed on disk mid-experiment is refused.
     pub fn take(&self, dir: &Path, hash: &str) -> Result<OnnxModel, String> {

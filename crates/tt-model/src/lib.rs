@@ -16,7 +16,9 @@ pub mod testing;
 pub use crop::window_start;
 pub use discretizer::{Discretizer, DiscretizerError};
 pub use layout::Layout;
-pub use metadata::{GraphFile, Graphs, ModelMetadata, Temperatures, FORMAT_VERSION};
+pub use metadata::{
+    GraphFile, Graphs, ModelMetadata, Temperatures, FORMAT_VERSION, OLDEST_FORMAT_VERSION,
+};
 pub use model::{Logits, ModelError, ModelTimings, SequenceModel, Token};
-pub use onnx::{OnnxModel, OnnxOptions, RefillStrategy, UncachedModel};
+pub use onnx::{runtime_version, OnnxModel, OnnxOptions, RefillStrategy, UncachedModel};
 pub use softmax::{log_softmax, softmax, softmax_into};

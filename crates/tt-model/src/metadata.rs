@@ -5,8 +5,13 @@ use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// The format version this crate reads; a different one is rejected rather than guessed at.
-pub const FORMAT_VERSION: u32 = 2;
+/// The format version the exporter writes; this crate also reads [`OLDEST_FORMAT_VERSION`] and
+/// everything between. Any other version is rejected rather than guessed at.
+pub const FORMAT_VERSION: u32 = 3;
+
+/// The oldest format version this crate reads: format 2 has no extend graph, and re-fills then
+/// run their cached part one token at a time.
+pub const OLDEST_FORMAT_VERSION: u32 = 2;
 
 /// One graph file named by the metadata, with the checksum the exporter recorded.
 #[derive(Debug, Clone, Deserialize, PartialEq, Eq)]
@@ -18,13 +23,17 @@ pub struct GraphFile {
     pub sha256: Option<String>,
 }
 
-/// The two graphs of an exported model.
+/// The graphs of an exported model.
 #[derive(Debug, Clone, Deserialize, PartialEq, Eq)]
 pub struct Graphs {
     /// The full-window forward pass.
     pub prefill: GraphFile,
     /// The one-token step against a fixed-capacity KV cache.
     pub decode: GraphFile,
+    /// Several new tokens per row against a fixed-capacity KV cache (format 3 on; required
+    /// there, absent in format 2).
+    #[serde(default)]
+    pub extend: Option<GraphFile>,
 }
 
 /// Temperatures that divide the reward and value logits when a decoder computes moments.
@@ -49,7 +58,7 @@ impl Default for Temperatures {
 /// kept as raw JSON so that they can be reported without this crate having to understand them.
 #[derive(Debug, Clone, Deserialize)]
 pub struct ModelMetadata {
-    /// Must equal [`FORMAT_VERSION`].
+    /// Between [`OLDEST_FORMAT_VERSION`] and [`FORMAT_VERSION`].
     pub format_version: u32,
     /// Human-readable model name.
     pub name: String,
@@ -122,9 +131,9 @@ impl ModelMetadata {
 
     fn check(&self, path: &Path) -> Result<(), ModelError> {
         let bad = |field: &str, why: String| load_err(path, format!("field `{field}`: {why}"));
-        if self.format_version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&self.format_version) {
             let dir = path.parent().unwrap_or(path).display();
-            let hint = if self.format_version < FORMAT_VERSION {
+            let hint = if self.format_version < OLDEST_FORMAT_VERSION {
                 format!(
                     " (an older export: re-export it with \
                      `PYTHONPATH=models python -m tt.export --model {dir}`)"
@@ -135,10 +144,28 @@ impl ModelMetadata {
             return Err(bad(
                 "format_version",
                 format!(
-                    "is {}, this build reads {FORMAT_VERSION}{hint}",
+                    "is {}, this build reads {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}{hint}",
                     self.format_version
                 ),
             ));
+        }
+        match (self.format_version >= 3, &self.graphs.extend) {
+            (true, None) => {
+                return Err(bad(
+                    "graphs.extend",
+                    format!(
+                        "is missing: format {} models have an extend graph",
+                        self.format_version
+                    ),
+                ))
+            }
+            (false, Some(_)) => {
+                return Err(bad(
+                    "graphs.extend",
+                    "is set, but format 2 has no extend graph (set format_version to 3)".into(),
+                ))
+            }
+            _ => {}
         }
         if self.observation_dim == 0 {
             return Err(bad("observation_dim", "must be positive".into()));

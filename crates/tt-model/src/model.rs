@@ -131,6 +131,18 @@ pub struct ModelTimings {
     pub prefill_tokens: u64,
     /// Rows computed by cached steps (after deduplication), summed.
     pub decode_rows: u64,
+    /// Part of `runtime` spent in multi-token cached passes (the extend graph).
+    pub extend_time: Duration,
+    /// Multi-token cached passes run.
+    pub extend_runs: u64,
+    /// Row-tokens computed by multi-token cached passes, summed.
+    pub extend_tokens: u64,
+    /// Positions attended by the row-tokens of multi-token cached passes, summed.
+    pub extend_attended: u64,
+    /// Cache positions that cached steps and multi-token passes had to read, summed over rows
+    /// (a step at position `p` reads `p` slots; a multi-token pass reads them once for all its
+    /// tokens): the cache traffic a floor on their cost counts.
+    pub cache_positions_read: u64,
     /// Positions attended by the row-tokens of forward passes, summed (a row-token at window
     /// position `i` attends to `i + 1` positions): with `prefill_tokens`, what a FLOP count of
     /// the forward passes needs.

@@ -11,8 +11,17 @@ fn copy_model(tag: &str) -> PathBuf {
     let dst = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tt-damaged-{tag}"));
     let _ = std::fs::remove_dir_all(&dst);
     std::fs::create_dir_all(&dst).unwrap();
-    for f in ["model.json", "prefill.onnx", "decode.onnx", "state.pt"] {
-        std::fs::copy(small_model().join(f), dst.join(f)).unwrap();
+    for f in [
+        "model.json",
+        "prefill.onnx",
+        "decode.onnx",
+        "extend.onnx",
+        "state.pt",
+    ] {
+        let src = small_model().join(f);
+        if src.exists() {
+            std::fs::copy(src, dst.join(f)).unwrap();
+        }
     }
     dst
 }
@@ -73,6 +82,61 @@ fn version_one_model_is_refused_with_the_re_export_command() {
             && reason.contains("python -m tt.export --model")
             && reason.contains(&dir.display().to_string()),
         "{reason}"
+    );
+}
+
+#[test]
+fn a_format_three_model_without_its_extend_graph_is_refused() {
+    // model.json promises the extend graph: its entry missing, or the file swapped, is an error
+    // naming the field or the file, never a silent fall-back to format 2's path.
+    let dir = copy_model("no-extend-entry");
+    edit_json(&dir, |v| {
+        v["graphs"].as_object_mut().unwrap().remove("extend");
+    });
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(
+        path.ends_with("model.json") && reason.contains("graphs.extend"),
+        "{path}: {reason}"
+    );
+    let dir = copy_model("swapped-extend");
+    std::fs::copy(dir.join("decode.onnx"), dir.join("extend.onnx")).unwrap();
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(
+        path.ends_with("extend.onnx") && reason.contains("sha256"),
+        "{path}: {reason}"
+    );
+    let unchecked = OnnxOptions {
+        verify_checksums: false,
+        ..OnnxOptions::default()
+    };
+    let (path, reason) = load_error(&dir, unchecked);
+    assert!(
+        path.ends_with("extend.onnx") && reason.contains("input `tokens`"),
+        "{path}: {reason}"
+    );
+}
+
+#[test]
+fn a_format_two_model_loads_without_the_extend_graph() {
+    // Models exported before format 3 keep loading and run re-fills with single-token steps.
+    let dir = copy_model("format2");
+    std::fs::remove_file(dir.join("extend.onnx")).unwrap();
+    edit_json(&dir, |v| {
+        v["format_version"] = 2.into();
+        v["graphs"].as_object_mut().unwrap().remove("extend");
+    });
+    let model = OnnxModel::load(&dir, OnnxOptions::default()).expect("a format 2 model loads");
+    assert!(!model.has_extend());
+    let three = OnnxModel::load(small_model(), OnnxOptions::default()).unwrap();
+    assert!(three.has_extend());
+    assert_ne!(model.model_hash(), three.model_hash());
+    // An extend entry in a format 2 file is a contradiction, named as such.
+    let dir = copy_model("format2-with-extend");
+    edit_json(&dir, |v| v["format_version"] = 2.into());
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(
+        path.ends_with("model.json") && reason.contains("graphs.extend"),
+        "{path}: {reason}"
     );
 }
 

@@ -75,8 +75,31 @@ fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) 
     out
 }
 
-fn run_scenario(options: OnnxOptions, seed: u64) -> (f32, tt_model::ModelTimings) {
-    let mut model = OnnxModel::load(small_model(), options).expect("load");
+/// The small model as format 2 exported it: the same graphs without the extend graph.
+fn format_two_model() -> &'static std::path::Path {
+    static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dst = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("tt-format2");
+        let _ = std::fs::remove_dir_all(&dst);
+        std::fs::create_dir_all(&dst).unwrap();
+        for f in ["prefill.onnx", "decode.onnx"] {
+            std::fs::copy(small_model().join(f), dst.join(f)).unwrap();
+        }
+        let text = std::fs::read_to_string(small_model().join("model.json")).unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["format_version"] = 2.into();
+        v["graphs"].as_object_mut().unwrap().remove("extend");
+        std::fs::write(dst.join("model.json"), v.to_string()).unwrap();
+        dst
+    })
+}
+
+fn run_scenario_on(
+    dir: &std::path::Path,
+    options: OnnxOptions,
+    seed: u64,
+) -> (f32, tt_model::ModelTimings) {
+    let mut model = OnnxModel::load(dir, options).expect("load");
     let max_window = 3 * D - 1; // 20 tokens: a crop every 7 tokens once the window is full
     let mut rng = Rng(seed);
     let prefix = random_window(&mut rng, 2 * D + 3);
@@ -140,13 +163,17 @@ fn cached_decoding_equals_uncached_tt_cropping() {
         RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 },
     ];
     for (i, refill) in strategies.into_iter().enumerate() {
-        for deduplicate in [false, true] {
+        for (deduplicate, dir) in [
+            (false, small_model()),
+            (true, small_model()),
+            (true, format_two_model()),
+        ] {
             let options = OnnxOptions {
                 refill,
                 deduplicate,
                 ..OnnxOptions::default()
             };
-            let (worst, timings) = run_scenario(options, 100 + i as u64);
+            let (worst, timings) = run_scenario_on(dir, options, 100 + i as u64);
             let refills = timings.refills;
             assert!(
                 refills >= 5,
@@ -166,18 +193,18 @@ fn the_prefix_tree_computes_each_shared_prefix_once() {
     // the shared-prefix and the prefix-tree re-fill: the tree must compute fewer cached rows,
     // since the scenario's windows share prefixes below their common one, and both stay within
     // 1e-5 of TT's full-window forward pass (checked inside the scenario).
-    let run = |refill| {
+    let run = |dir: &std::path::Path, refill| {
         let options = OnnxOptions {
             refill,
             deduplicate: true,
             ..OnnxOptions::default()
         };
-        let (worst, timings) = run_scenario(options, 7);
+        let (worst, timings) = run_scenario_on(dir, options, 7);
         assert!(worst <= 1e-5, "{refill:?}: max |diff| {worst}");
         timings
     };
-    let shared = run(RefillStrategy::SharedPrefix);
-    let tree = run(RefillStrategy::PrefixTree);
+    let shared = run(small_model(), RefillStrategy::SharedPrefix);
+    let tree = run(format_two_model(), RefillStrategy::PrefixTree);
     assert_eq!(shared.refills, tree.refills);
     assert!(
         tree.decode_rows < shared.decode_rows,
@@ -185,6 +212,17 @@ fn the_prefix_tree_computes_each_shared_prefix_once() {
         tree.decode_rows,
         shared.decode_rows
     );
+    assert_eq!(tree.extend_runs, 0, "format 2 has no extend graph");
+    // With the extend graph the tree's unbranched stretches run as multi-token passes: fewer
+    // runtime calls for the same rows.
+    let extended = run(small_model(), RefillStrategy::PrefixTree);
+    assert!(extended.extend_runs > 0);
+    assert_eq!(
+        extended.decode_rows + extended.extend_tokens,
+        tree.decode_rows,
+        "the same tree nodes"
+    );
+    assert!(extended.decode_runs + extended.extend_runs < tree.decode_runs);
 }
 
 #[test]

@@ -38,15 +38,25 @@ pub(crate) fn read_graph(
     Ok(GraphBytes { path, bytes })
 }
 
-/// The provenance hash of a model: SHA-256 over `model.json` and both graphs, each preceded by
-/// its role and length, so that any change to weights or metadata changes the hash.
-pub(crate) fn model_hash(meta_bytes: &[u8], prefill: &GraphBytes, decode: &GraphBytes) -> String {
+/// The provenance hash of a model: SHA-256 over `model.json` and its graphs (prefill, decode,
+/// and extend when the format has one), each preceded by its role and length, so that any
+/// change to weights or metadata changes the hash. A format 2 model hashes as it always did.
+pub(crate) fn model_hash(
+    meta_bytes: &[u8],
+    prefill: &GraphBytes,
+    decode: &GraphBytes,
+    extend: Option<&GraphBytes>,
+) -> String {
     let mut h = Sha256::new();
-    for (role, bytes) in [
+    let mut parts = vec![
         ("model.json", meta_bytes),
         ("prefill", &prefill.bytes[..]),
         ("decode", &decode.bytes[..]),
-    ] {
+    ];
+    if let Some(e) = extend {
+        parts.push(("extend", &e.bytes[..]));
+    }
+    for (role, bytes) in parts {
         h.update(role.as_bytes());
         h.update((bytes.len() as u64).to_le_bytes());
         h.update(bytes);

@@ -64,6 +64,38 @@ pub(crate) fn decode_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
     )
 }
 
+/// The extend graph's expected signature: `T` tokens per row and per-layer caches `[B, H, C,
+/// hd]` in, logits `[B, T, V+1]` and the new slots `[L, B, H, T, hd]` out.
+pub(crate) fn extend_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
+    let layer = vec![None, Some(m.n_head as i64), None, Some(m.head_dim() as i64)];
+    let slots = kv_dims(m, None);
+    let mut inputs = vec![
+        port("tokens", TensorElementType::Int64, vec![None, None]),
+        port("position", TensorElementType::Int64, vec![Some(1)]),
+    ];
+    for kind in ["cache_keys", "cache_values"] {
+        for l in 0..m.n_layer {
+            inputs.push(port(
+                format!("{kind}_{l}"),
+                TensorElementType::Float32,
+                layer.clone(),
+            ));
+        }
+    }
+    (
+        inputs,
+        vec![
+            port(
+                "logits",
+                TensorElementType::Float32,
+                vec![None, None, Some(m.vocab_size as i64 + 1)],
+            ),
+            port("new_keys", TensorElementType::Float32, slots.clone()),
+            port("new_values", TensorElementType::Float32, slots),
+        ],
+    )
+}
+
 fn kv_dims(m: &ModelMetadata, t: Option<i64>) -> Vec<Option<i64>> {
     vec![
         Some(m.n_layer as i64),

@@ -70,12 +70,13 @@ fn gather_buf(
     out
 }
 
-/// Writes `new` (`[S, H, 1, hd]`, one layer's new slot) into `dst` (`[S, H, cap, hd]`) at `position`.
-fn write_slot(d: KvDims, dst: &mut [f32], cap: usize, position: usize, new: &[f32]) {
-    let hd = d.head_dim;
-    for (row, chunk) in new.chunks_exact(hd).enumerate() {
-        let to = (row * cap + position) * hd;
-        dst[to..to + hd].copy_from_slice(chunk);
+/// Writes `new` (`[S, H, t, hd]`, one layer's `t` new slots) into `dst` (`[S, H, cap, hd]`) at
+/// positions `position..position + t`.
+fn write_slots(d: KvDims, dst: &mut [f32], cap: usize, position: usize, new: &[f32], t: usize) {
+    let run = t * d.head_dim;
+    for (row, chunk) in new.chunks_exact(run).enumerate() {
+        let to = (row * cap + position) * d.head_dim;
+        dst[to..to + run].copy_from_slice(chunk);
     }
 }
 
@@ -142,24 +143,38 @@ impl KvCache {
         new_keys: &DynValue,
         new_values: &DynValue,
     ) -> Result<(), ModelError> {
+        self.push_many(d, new_keys, new_values, 1)
+    }
+
+    /// Writes `t` new positions (`[L, S, H, t, hd]` keys and values, as the extend graph
+    /// returns them) at positions `filled..filled + t` of every layer, in place, and advances
+    /// `filled` by `t`.
+    pub fn push_many(
+        &mut self,
+        d: KvDims,
+        new_keys: &DynValue,
+        new_values: &DynValue,
+        t: usize,
+    ) -> Result<(), ModelError> {
         let position = self.filled;
-        if position >= self.capacity {
+        if position + t > self.capacity {
             return Err(ModelError::InvalidCall(format!(
-                "cache position {position} is beyond its capacity {}",
+                "cache positions {position}..{} are beyond its capacity {}",
+                position + t,
                 self.capacity
             )));
         }
-        let layer = self.slots * d.heads * d.head_dim;
+        let layer = self.slots * d.heads * t * d.head_dim;
         for (bufs, new) in [(&mut self.keys, new_keys), (&mut self.values, new_values)] {
             let new = data(new)?;
             for (buf, src) in bufs.iter_mut().zip(new.chunks_exact(layer)) {
                 let (_, dst) = buf
                     .try_extract_tensor_mut::<f32>()
                     .map_err(|e| runtime("writing the KV cache", e))?;
-                write_slot(d, dst, self.capacity, position, src);
+                write_slots(d, dst, self.capacity, position, src, t);
             }
         }
-        self.filled += 1;
+        self.filled += t;
         Ok(())
     }
 }
@@ -199,6 +214,36 @@ mod tests {
     }
 
     #[test]
+    fn write_slots_fills_a_run_of_positions_of_every_row() {
+        // Compared against index arithmetic written out directly: rows of [t, hd] land at
+        // positions position..position + t of each (slot, head) row of the buffer.
+        let d = KvDims {
+            layers: 1,
+            heads: 2,
+            head_dim: 2,
+        };
+        let (slots, cap, position, t) = (2, 6, 1, 3);
+        let mut dst = vec![-1.0f32; slots * d.heads * cap * d.head_dim];
+        let new: Vec<f32> = (0..slots * d.heads * t * d.head_dim)
+            .map(|i| i as f32)
+            .collect();
+        write_slots(d, &mut dst, cap, position, &new, t);
+        for r in 0..slots * d.heads {
+            for p in 0..cap {
+                for e in 0..2 {
+                    let got = dst[(r * cap + p) * 2 + e];
+                    let want = if (position..position + t).contains(&p) {
+                        new[(r * t + p - position) * 2 + e]
+                    } else {
+                        -1.0
+                    };
+                    assert_eq!(got, want);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn write_slot_fills_one_position_of_every_row() {
         // Compared against index arithmetic written out directly.
         let d = KvDims {
@@ -211,7 +256,7 @@ mod tests {
         let new: Vec<f32> = (0..slots * d.heads * d.head_dim)
             .map(|i| i as f32)
             .collect();
-        write_slot(d, &mut dst, cap, position, &new);
+        write_slots(d, &mut dst, cap, position, &new, 1);
         for r in 0..slots * d.heads {
             for p in 0..cap {
                 for e in 0..3 {

@@ -14,6 +14,8 @@ mod prefix_tree;
 mod refill;
 mod run;
 mod uncached;
+mod version;
+pub use version::runtime_version;
 
 pub use refill::RefillStrategy;
 pub use uncached::UncachedModel;
@@ -45,6 +47,10 @@ pub struct OnnxOptions {
     pub refill: RefillStrategy,
     /// Compute identical beams (same history) once. Exact: identical inputs, identical logits.
     pub deduplicate: bool,
+    /// Run the unbranched stretches of a prefix-tree re-fill as multi-token passes when the
+    /// model has the extend graph (format 3); off, they run one cached step per token, as for a
+    /// format 2 model. Exact either way (benchmarks compare the two).
+    pub extend: bool,
     /// Check the graphs against the SHA-256 sums recorded in `model.json`.
     pub verify_checksums: bool,
 }
@@ -56,6 +62,7 @@ impl Default for OnnxOptions {
             intra_spinning: false,
             refill: RefillStrategy::default(),
             deduplicate: true,
+            extend: true,
             verify_checksums: true,
         }
     }
@@ -83,6 +90,9 @@ pub struct OnnxModel {
     dims: KvDims,
     prefill: Session,
     decode: Session,
+    /// The multi-token cached pass (format 3); `None` for format 2 models, whose re-fills then
+    /// run their cached part one token at a time.
+    extend: Option<Session>,
     beams: Option<Beams>,
     timings: ModelTimings,
 }
@@ -115,8 +125,9 @@ fn session(bytes: &[u8], path: &Path, options: &OnnxOptions) -> Result<Session, 
 }
 
 impl OnnxModel {
-    /// Loads `dir` (`model.json`, `prefill.onnx`, `decode.onnx`), checks the metadata against
-    /// the graphs' signatures and against one probe run of each graph, and hashes the files.
+    /// Loads `dir` (`model.json`, `prefill.onnx`, `decode.onnx`, and `extend.onnx` from format
+    /// 3 on), checks the metadata against the graphs' signatures and against one probe run of
+    /// each graph, and hashes the files.
     pub fn load(dir: impl AsRef<Path>, options: OnnxOptions) -> Result<Self, ModelError> {
         let dir = dir.as_ref().to_path_buf();
         if options.intra_threads == 0 {
@@ -127,13 +138,26 @@ impl OnnxModel {
         let (meta_bytes, meta) = files::read_metadata(&dir)?;
         let pre = files::read_graph(&dir, &meta.graphs.prefill, options.verify_checksums)?;
         let dec = files::read_graph(&dir, &meta.graphs.decode, options.verify_checksums)?;
-        let hash = files::model_hash(&meta_bytes, &pre, &dec);
+        let ext = match &meta.graphs.extend {
+            Some(file) => Some(files::read_graph(&dir, file, options.verify_checksums)?),
+            None => None,
+        };
+        let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref());
         let prefill = session(&pre.bytes, &pre.path, &options)?;
         let decode = session(&dec.bytes, &dec.path, &options)?;
         let (i, o) = graph::prefill_ports(&meta);
         graph::check_signature(&prefill, &pre.path, &i, &o)?;
         let (i, o) = graph::decode_ports(&meta);
         graph::check_signature(&decode, &dec.path, &i, &o)?;
+        let extend = match &ext {
+            Some(g) => {
+                let s = session(&g.bytes, &g.path, &options)?;
+                let (i, o) = graph::extend_ports(&meta);
+                graph::check_signature(&s, &g.path, &i, &o)?;
+                Some(s)
+            }
+            None => None,
+        };
         let dims = KvDims {
             layers: meta.n_layer,
             heads: meta.n_head,
@@ -147,10 +171,14 @@ impl OnnxModel {
             dims,
             prefill,
             decode,
+            extend,
             beams: None,
             timings: ModelTimings::default(),
         };
         model.probe(&pre.path)?;
+        if let Some(g) = &ext {
+            model.probe_extend(&g.path)?;
+        }
         model.timings = ModelTimings::default();
         tracing::debug!(name = %model.meta.name, hash = %model.hash, "loaded ONNX model");
         Ok(model)
@@ -189,11 +217,7 @@ impl OnnxModel {
             &window[1..],
         )
         .map_err(wrap)?;
-        let diff = full
-            .iter()
-            .zip(step.iter())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let diff = max_abs_diff(&full, &step);
         if diff.is_nan() || diff > 1e-3 {
             return Err(load_err(
                 path,
@@ -201,6 +225,64 @@ impl OnnxModel {
             ));
         }
         Ok(())
+    }
+
+    /// Runs the extend graph on a three-token window (one token prefilled, two extended): a
+    /// graph that disagrees with the full forward pass is not this model's extend graph.
+    fn probe_extend(&mut self, path: &Path) -> Result<(), ModelError> {
+        let window: [Token; 3] = [0, 0, 0];
+        let v = self.meta.vocab_size;
+        let wrap = |e: ModelError| load_err(path, format!("probe run failed: {e}"));
+        let (full, _) = run::prefill(
+            &mut self.prefill,
+            &mut self.timings,
+            self.dims,
+            v,
+            &[&window],
+            3,
+        )
+        .map_err(wrap)?;
+        let (_, head) = run::prefill(
+            &mut self.prefill,
+            &mut self.timings,
+            self.dims,
+            v,
+            &[&window[..1]],
+            3,
+        )
+        .map_err(wrap)?;
+        let extend = self
+            .extend
+            .as_mut()
+            .expect("probe_extend is called for models with an extend graph");
+        let (ext, _) = run::extend(
+            extend,
+            &mut self.timings,
+            self.dims,
+            v,
+            head,
+            &[&window[1..]],
+        )
+        .map_err(wrap)?;
+        let diff = max_abs_diff(&full, &ext);
+        if diff.is_nan() || diff > 1e-3 {
+            return Err(load_err(
+                path,
+                format!("extend and prefill graphs disagree on a probe window (max |diff| {diff}): not one export"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether the model has the multi-token cached pass (format 3), which re-fills use for
+    /// the unbranched stretches of their prefix tree (unless [`OnnxOptions::extend`] is off).
+    pub fn has_extend(&self) -> bool {
+        self.extend.is_some()
+    }
+
+    /// Turns the use of the extend graph in re-fills on or off (exact either way).
+    pub fn set_extend(&mut self, on: bool) {
+        self.options.extend = on;
     }
 
     /// The metadata read from `model.json`.
@@ -309,6 +391,13 @@ impl OnnxModel {
         let in_runtime = self.timings.runtime - runtime_before;
         self.timings.host += spent.saturating_sub(in_runtime);
     }
+}
+
+fn max_abs_diff(a: &Array2<f32>, b: &Array2<f32>) -> f32 {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
 }
 
 fn check_finite(logits: &Array2<f32>) -> Result<(), ModelError> {
@@ -563,6 +652,7 @@ impl OnnxModel {
             let mut runner = refill::Runner {
                 prefill: &mut self.prefill,
                 decode: &mut self.decode,
+                extend: self.extend.as_mut().filter(|_| self.options.extend),
                 timings: &mut self.timings,
                 dims: self.dims,
                 vocab,

@@ -84,6 +84,54 @@ impl PrefixTree {
     pub fn nodes(&self) -> usize {
         self.levels.iter().map(|l| l.parents.len()).sum()
     }
+
+    /// The levels cut into stretches that one pass can compute: a stretch starts at a level
+    /// (which may branch from the one above) and, with `multi_token`, takes in every following
+    /// level that continues its nodes in place. Without `multi_token` every level is its own
+    /// stretch (one cached step each).
+    pub fn segments(&self, multi_token: bool) -> Vec<std::ops::Range<usize>> {
+        let mut out: Vec<std::ops::Range<usize>> = Vec::new();
+        for (i, level) in self.levels.iter().enumerate() {
+            match out.last_mut() {
+                Some(last)
+                    if multi_token
+                        && level.continues_in_place(self.levels[i - 1].parents.len()) =>
+                {
+                    last.end = i + 1
+                }
+                _ => out.push(i..i + 1),
+            }
+        }
+        out
+    }
+
+    /// What computing the tree costs, in cached row-steps: a node computed by a single-level
+    /// step counts 1, a node inside a multi-token pass `extend_token`.
+    pub fn cached_cost(&self, multi_token: bool, extend_token: f64) -> f64 {
+        self.segments(multi_token)
+            .into_iter()
+            .map(|seg| {
+                let nodes: usize = self.levels[seg.clone()]
+                    .iter()
+                    .map(|l| l.parents.len())
+                    .sum();
+                if seg.len() > 1 {
+                    extend_token * nodes as f64
+                } else {
+                    nodes as f64
+                }
+            })
+            .sum()
+    }
+
+    /// The tokens each node of a stretch's levels appends, one row per node (nodes continue in
+    /// place within a stretch, so node `j` of every level is one path).
+    pub fn segment_tokens(&self, segment: std::ops::Range<usize>) -> Vec<Vec<Token>> {
+        let levels = &self.levels[segment];
+        (0..levels[0].tokens.len())
+            .map(|j| levels.iter().map(|l| l.tokens[j]).collect())
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -118,6 +166,32 @@ mod tests {
                 w.iter().map(|x| &x[..len]).collect();
             assert_eq!(level.parents.len(), distinct.len());
         }
+    }
+
+    #[test]
+    fn unbranched_levels_join_one_segment() {
+        // Written out by hand: a b | c d e / a b | f d e: the tree branches at position 2 only,
+        // so positions 2..5 are one stretch (c d e and f d e as two rows) with multi-token
+        // passes, and three one-level stretches without.
+        let w: [&[Token]; 2] = [&[0, 1, 2, 3, 4], &[0, 1, 5, 3, 4]];
+        let tree = PrefixTree::new(&w);
+        assert_eq!(tree.segments(true), vec![0..3]);
+        assert_eq!(tree.segments(false), vec![0..1, 1..2, 2..3]);
+        assert_eq!(
+            tree.segment_tokens(0..3),
+            vec![vec![2, 3, 4], vec![5, 3, 4]]
+        );
+        // A second branch at position 3 of the second path starts a new stretch there.
+        let w: [&[Token]; 3] = [&[0, 1, 2, 3, 4], &[0, 1, 5, 3, 4], &[0, 1, 5, 6, 4]];
+        let tree = PrefixTree::new(&w);
+        assert_eq!(tree.segments(true), vec![0..1, 1..3]);
+        assert_eq!(
+            tree.segment_tokens(1..3),
+            vec![vec![3, 4], vec![3, 4], vec![6, 4]]
+        );
+        // Costs: 2 nodes in a one-level step, then 3 + 3 nodes in a two-level pass.
+        assert_eq!(tree.cached_cost(true, 0.5), 2.0 + 0.5 * 6.0);
+        assert_eq!(tree.cached_cost(false, 0.5), 8.0);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! recomputed, exactly, with as little work as their shared structure allows.
 
 use super::kv::{KvCache, KvDims};
-use super::prefix_tree::PrefixTree;
+use super::prefix_tree::{Level, PrefixTree};
 use super::run;
 use crate::{ModelError, ModelTimings, Token};
 use ndarray::{Array2, Axis};
@@ -24,18 +24,18 @@ pub enum RefillStrategy {
     PrefixTree,
     /// [`PrefixTree`](Self::PrefixTree) when a fixed cost model says it is cheaper, else
     /// [`Plain`](Self::Plain). The model charges a forward pass one unit per row-token and a
-    /// cached row-step `decode_cost` units, and compares `W * t` (plain) with `p + decode_cost
-    /// * nodes` (the tree: its shared prefix `p` once, then one cached step per node). It is a
-    /// function of the windows only, so the same inputs always take the same path: the paths
-    /// agree only to float rounding, and a choice made from timings would let the machine's load
-    /// change the numbers (the default, so that the same config and seed give the same numbers
-    /// bit for bit).
+    /// cached row-step `decode_cost` units. Plain costs `W * t`; the tree costs its shared prefix
+    /// `p` once plus `decode_cost` per node below it (a node inside a multi-token pass counts
+    /// as a fixed fraction of a step). It is a function of the windows only, so the same inputs
+    /// always take the same path: the paths agree only to float rounding, and a choice made
+    /// from timings would let the machine's load change the numbers (the default, so that the
+    /// same config and seed give the same numbers bit for bit).
     Auto {
         /// Relative cost of a cached row-step.
         decode_cost: f64,
     },
-    /// The default until 2026-12-16: [`SharedPrefix`](Self::SharedPrefix) when `p +
-    /// decode_cost * W * (t - p) < W * t`, else [`Plain`](Self::Plain). Kept so that records
+    /// The default until 2026-12-16: [`SharedPrefix`](Self::SharedPrefix) when
+    /// `p + decode_cost * W * (t - p) < W * t`, else [`Plain`](Self::Plain). Kept so that records
     /// made before the prefix tree became the default can be replayed bit for bit, and so that
     /// benchmarks can measure the change in one run.
     AutoSharedPrefix {
@@ -84,6 +84,8 @@ impl std::fmt::Display for RefillStrategy {
 pub(crate) struct Runner<'a> {
     pub prefill: &'a mut Session,
     pub decode: &'a mut Session,
+    /// Format 3's multi-token cached pass, when the model has one.
+    pub extend: Option<&'a mut Session>,
     pub timings: &'a mut ModelTimings,
     pub dims: KvDims,
     pub vocab: usize,
@@ -108,19 +110,24 @@ enum Path {
 }
 
 /// The cost model: plain `w * t` row-tokens against the tree's `p + ratio * nodes`.
-fn tree_is_cheaper(ratio: f64, w: usize, t: usize, p: usize, nodes: usize) -> bool {
-    (p as f64 + ratio * nodes as f64) < (w * t) as f64
+fn tree_is_cheaper(ratio: f64, w: usize, t: usize, p: usize, nodes: f64) -> bool {
+    (p as f64 + ratio * nodes) < (w * t) as f64
 }
 
+/// Cost of one row-token of a multi-token cached pass, in cached row-steps: the pass reads the
+/// cache once for all its tokens and multiplies them as one matrix. A fixed figure (see
+/// `docs/model-performance.md`), so that the path depends on the windows only.
+pub(crate) const EXTEND_TOKEN_IN_STEPS: f64 = 0.5;
+
 /// The path a re-fill of `w` windows of `t` tokens, sharing a `p`-token prefix and with
-/// `nodes` prefix-tree nodes below it, takes under `strategy`.
+/// prefix-tree nodes below it that cost `nodes` cached row-steps, takes under `strategy`.
 fn choose_path(
     strategy: RefillStrategy,
     timings: &ModelTimings,
     w: usize,
     t: usize,
     p: usize,
-    nodes: usize,
+    nodes: f64,
 ) -> Path {
     // Sharing needs a root to share (p > 0) and something below it.
     let possible = w > 1 && p > 0 && p < t;
@@ -140,7 +147,7 @@ fn choose_path(
             tree_if(tree_is_cheaper(decode_cost, w, t, p, nodes))
         }
         RefillStrategy::AutoSharedPrefix { decode_cost } => {
-            let rows = w * (t - p.min(t));
+            let rows = (w * (t - p.min(t))) as f64;
             if possible && tree_is_cheaper(decode_cost, w, t, p, rows) {
                 Path::SharedPrefix
             } else {
@@ -167,7 +174,8 @@ pub(crate) fn refill(
     let t = windows[0].len();
     let tree = PrefixTree::new(windows);
     let p = tree.shared;
-    match choose_path(strategy, r.timings, w, t, p, tree.nodes()) {
+    let cost = tree.cached_cost(r.extend.is_some(), EXTEND_TOKEN_IN_STEPS);
+    match choose_path(strategy, r.timings, w, t, p, cost) {
         Path::Plain => run::prefill(r.prefill, r.timings, r.dims, r.vocab, windows, capacity),
         Path::SharedPrefix => shared_prefix(r, windows, p, capacity),
         Path::Tree => prefix_tree(r, windows, &tree, capacity),
@@ -206,8 +214,26 @@ fn shared_prefix(
     Ok((logits, cache))
 }
 
-/// The common prefix once, then each level of the prefix tree as one cached step over its
-/// nodes; the cache rows are regathered only where the tree branches.
+/// One cached step per level (the levels continue their nodes in place).
+fn step_levels(
+    r: &mut Runner<'_>,
+    levels: &[Level],
+    mut cache: KvCache,
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    let mut logits = None;
+    for level in levels {
+        let (l, next) = run::decode(r.decode, r.timings, r.dims, r.vocab, cache, &level.tokens)?;
+        logits = Some(l);
+        cache = next;
+    }
+    let logits =
+        logits.ok_or_else(|| ModelError::InvalidCall("an empty re-fill stretch".into()))?;
+    Ok((logits, cache))
+}
+
+/// The common prefix once, then the prefix tree below it: the cache rows are regathered only
+/// where the tree branches, and each unbranched stretch of levels runs as one multi-token pass
+/// when the model has the extend graph (else one cached step per level).
 fn prefix_tree(
     r: &mut Runner<'_>,
     windows: &[&[Token]],
@@ -229,11 +255,20 @@ fn prefix_tree(
         &[&windows[0][..tree.shared]],
         capacity,
     )?;
-    for level in &tree.levels {
-        if !level.continues_in_place(cache.slots) {
-            cache = cache.gather(r.dims, &level.parents)?;
+    let multi_token = r.extend.is_some();
+    for segment in tree.segments(multi_token) {
+        let first = &tree.levels[segment.start];
+        if !first.continues_in_place(cache.slots) {
+            cache = cache.gather(r.dims, &first.parents)?;
         }
-        let (l, next) = run::decode(r.decode, r.timings, r.dims, r.vocab, cache, &level.tokens)?;
+        let (l, next) = match r.extend.as_deref_mut() {
+            Some(extend) if segment.len() > 1 => {
+                let rows = tree.segment_tokens(segment);
+                let rows: Vec<&[Token]> = rows.iter().map(Vec::as_slice).collect();
+                run::extend(extend, r.timings, r.dims, r.vocab, cache, &rows)?
+            }
+            _ => step_levels(r, &tree.levels[segment], cache)?,
+        };
         logits = l;
         cache = next;
     }
@@ -267,7 +302,7 @@ mod tests {
         // 64 windows of 100 tokens sharing 90, 640 tree nodes below the root: plain = 6400
         // row-tokens; the tree at the fixed ratio 2.5 = 90 + 2.5 * 640 = 1690 (cheaper); at the
         // measured 100 = 64090 (dearer).
-        let (w, t, p, nodes) = (64, 100, 90, 640);
+        let (w, t, p, nodes) = (64, 100, 90, 640.0);
         let fixed = RefillStrategy::Auto { decode_cost: 2.5 };
         let measured = RefillStrategy::AutoMeasured { decode_cost: 2.5 };
         for timings in [ModelTimings::default(), slow_decode()] {
@@ -287,8 +322,8 @@ mod tests {
         // descend from few ancestors do, 1000 tree nodes cost 40 + 2500 (the tree wins).
         let auto = RefillStrategy::Auto { decode_cost: 2.5 };
         let t = ModelTimings::default();
-        assert_eq!(choose_path(auto, &t, 64, 100, 40, 3840), Path::Plain);
-        assert_eq!(choose_path(auto, &t, 64, 100, 40, 1000), Path::Tree);
+        assert_eq!(choose_path(auto, &t, 64, 100, 40, 3840.0), Path::Plain);
+        assert_eq!(choose_path(auto, &t, 64, 100, 40, 1000.0), Path::Tree);
     }
 
     #[test]
@@ -300,16 +335,16 @@ mod tests {
             RefillStrategy::PrefixTree,
             RefillStrategy::Auto { decode_cost: 0.0 },
         ] {
-            assert_eq!(choose_path(strategy, &t, 1, 10, 5, 5), Path::Plain);
-            assert_eq!(choose_path(strategy, &t, 4, 10, 0, 40), Path::Plain);
-            assert_eq!(choose_path(strategy, &t, 4, 10, 10, 0), Path::Plain);
+            assert_eq!(choose_path(strategy, &t, 1, 10, 5, 5.0), Path::Plain);
+            assert_eq!(choose_path(strategy, &t, 4, 10, 0, 40.0), Path::Plain);
+            assert_eq!(choose_path(strategy, &t, 4, 10, 10, 0.0), Path::Plain);
         }
         assert_eq!(
-            choose_path(RefillStrategy::Plain, &t, 4, 10, 5, 5),
+            choose_path(RefillStrategy::Plain, &t, 4, 10, 5, 5.0),
             Path::Plain
         );
         assert_eq!(
-            choose_path(RefillStrategy::SharedPrefix, &t, 4, 10, 5, 5),
+            choose_path(RefillStrategy::SharedPrefix, &t, 4, 10, 5, 5.0),
             Path::SharedPrefix
         );
     }
@@ -333,7 +368,7 @@ mod tests {
         // p + 2.5 * w * (t - p) < w * t (64 x 100 sharing 90: 1690 < 6400; sharing 40: 9640).
         let old = RefillStrategy::AutoSharedPrefix { decode_cost: 2.5 };
         let t = ModelTimings::default();
-        assert_eq!(choose_path(old, &t, 64, 100, 90, 1), Path::SharedPrefix);
-        assert_eq!(choose_path(old, &t, 64, 100, 40, 1), Path::Plain);
+        assert_eq!(choose_path(old, &t, 64, 100, 90, 1.0), Path::SharedPrefix);
+        assert_eq!(choose_path(old, &t, 64, 100, 40, 1.0), Path::Plain);
     }
 }

@@ -137,6 +137,7 @@ pub(crate) fn decode(
     timings.decode_runs += 1;
     timings.decode_rows += s as u64;
     timings.decode_attended += (s * (position + 1)) as u64;
+    timings.cache_positions_read += (s * position) as u64;
     let logits_v = take(&mut out, "logits")?;
     let keys = take(&mut out, "new_keys")?;
     let values = take(&mut out, "new_values")?;
@@ -158,5 +159,84 @@ pub(crate) fn decode(
         .map_err(|e| runtime("reading decode logits", e))?;
     let logits =
         Array2::from_shape_vec((s, v1), data.to_vec()).map_err(|e| runtime("decode logits", e))?;
+    Ok((logits, cache))
+}
+
+/// One multi-token cached pass (format 3's extend graph): `tokens[i]` (all of one length `T`)
+/// at window positions `cache.filled..cache.filled + T` for slot `i`. Returns the logits after
+/// each row's last token, `[S, V+1]`, and the cache with the `T` new positions written.
+pub(crate) fn extend(
+    session: &mut Session,
+    timings: &mut ModelTimings,
+    dims: KvDims,
+    vocab: usize,
+    mut cache: KvCache,
+    tokens: &[&[Token]],
+) -> Result<(Array2<f32>, KvCache), ModelError> {
+    let s = tokens.len();
+    debug_assert_eq!(s, cache.slots);
+    let t = tokens[0].len();
+    let position = cache.filled;
+    if t == 0 || position + t > cache.capacity {
+        return Err(ModelError::InvalidCall(format!(
+            "extend of {t} tokens at position {position} does not fit the cache capacity {}",
+            cache.capacity
+        )));
+    }
+    let mut flat = Vec::with_capacity(s * t);
+    for row in tokens {
+        debug_assert_eq!(row.len(), t);
+        flat.extend(row.iter().map(|&x| i64::from(x)));
+    }
+    let tok = Tensor::from_array((vec![s as i64, t as i64], flat))
+        .map_err(|e| runtime("creating the extend input", e))?;
+    let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
+        .map_err(|e| runtime("creating the extend position", e))?;
+    let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
+        Vec::with_capacity(2 + 2 * dims.layers);
+    inputs.push(("tokens".into(), tok.into()));
+    inputs.push(("position".into(), pos.into()));
+    for (kind, bufs) in [("cache_keys", &cache.keys), ("cache_values", &cache.values)] {
+        for (l, buf) in bufs.iter().enumerate() {
+            inputs.push((format!("{kind}_{l}").into(), buf.into()));
+        }
+    }
+    let started = Instant::now();
+    let mut out = session.run(inputs).map_err(|e| runtime("extend", e))?;
+    let spent = started.elapsed();
+    timings.runtime += spent;
+    timings.extend_time += spent;
+    timings.extend_runs += 1;
+    timings.extend_tokens += (s * t) as u64;
+    timings.extend_attended += (s * (t * position + t * (t + 1) / 2)) as u64;
+    timings.cache_positions_read += (s * position) as u64;
+    let logits_v = take(&mut out, "logits")?;
+    let keys = take(&mut out, "new_keys")?;
+    let values = take(&mut out, "new_values")?;
+    drop(out);
+    let v1 = vocab + 1;
+    expect_shape(&logits_v, "extend logits", &[s as i64, t as i64, v1 as i64])?;
+    let kv = [
+        dims.layers as i64,
+        s as i64,
+        dims.heads as i64,
+        t as i64,
+        dims.head_dim as i64,
+    ];
+    expect_shape(&keys, "extend new_keys", &kv)?;
+    expect_shape(&values, "extend new_values", &kv)?;
+    cache.push_many(dims, &keys, &values, t)?;
+    let (_, data) = logits_v
+        .try_extract_tensor::<f32>()
+        .map_err(|e| runtime("reading extend logits", e))?;
+    let mut logits = Array2::zeros((s, v1));
+    for r in 0..s {
+        let from = (r * t + t - 1) * v1;
+        logits
+            .row_mut(r)
+            .as_slice_mut()
+            .expect("fresh arrays are contiguous")
+            .copy_from_slice(&data[from..from + v1]);
+    }
     Ok((logits, cache))
 }
