@@ -277,29 +277,35 @@ impl EpisodeRunner for TaskRunner {
             "onnxruntime_intra_threads".into(),
             self.intra_threads.to_string(),
         );
+        // How cache re-fills ran: the paths agree only to float rounding. With a format 3 model
+        // (its hash is in the record) the prefix tree's unbranched stretches run as extend passes.
+        let options = self.models.options();
+        let extend = if options.extend { "on" } else { "off" };
+        v.insert(
+            "refill".into(),
+            format!("{} extend={extend}", options.refill),
+        );
         v
     }
 }
 
-/// The runtime's release, read from the library's file name (`libonnxruntime.so.1.31.1`, as
-/// `ORT_DYLIB_PATH` names it), with the commit from its build string; the whole build string
-/// when the file name carries no version.
+/// The release the loaded ONNX Runtime library reports itself (`GetVersionString`), with the
+/// commit of its build string as earlier records have it (`1.31.1 (6af1a93)`); `unknown` (with
+/// a warning) when the library cannot be loaded or asked.
 fn onnxruntime_version() -> String {
-    let info = ort::info();
-    let commit = info
+    let release = match tt_model::runtime_version() {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(error = %e, "ONNX Runtime version unknown");
+            return experiments::provenance::UNKNOWN.to_string();
+        }
+    };
+    let commit = ort::info()
         .split([',', ' '])
         .find_map(|part| part.strip_prefix("git-commit-id="));
-    let release = std::env::var("ORT_DYLIB_PATH").ok().and_then(|p| {
-        let name = std::path::Path::new(&p).file_name()?.to_str()?.to_string();
-        let v = name.split_once(".so.")?.1.to_string();
-        v.chars()
-            .all(|c| c.is_ascii_digit() || c == '.')
-            .then_some(v)
-    });
-    match (release, commit) {
-        (Some(r), Some(c)) => format!("{r} ({c})"),
-        (Some(r), None) => r,
-        _ => info.trim().to_string(),
+    match commit {
+        Some(c) => format!("{release} ({c})"),
+        None => release,
     }
 }
 

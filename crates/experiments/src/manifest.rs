@@ -1,6 +1,7 @@
 //! `manifest.json`: the experiment as resolved, with code provenance, next to its records.
 
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::Path;
 
 use serde_json::json;
@@ -8,6 +9,7 @@ use serde_json::json;
 use crate::config::Experiment;
 use crate::error::ExperimentError;
 use crate::plan::RunSpec;
+use crate::store::sync_dir;
 
 /// Writes `<output>/manifest.json` atomically (temp file + rename), so concurrent shards
 /// sharing an output directory never leave a half-written manifest. `runs` (the whole plan, not
@@ -70,16 +72,31 @@ pub fn write_manifest(
     )
 }
 
-/// Writes `text` to `path` through a uniquely named temporary file and a rename.
+/// Writes `text` to `path` atomically and durably: into a uniquely named temporary file in the
+/// same directory (so threads and processes writing the same path never share one), synced,
+/// renamed over `path`, then the directory synced so the rename itself survives a crash.
+/// Readers see the old file or the new one, never a mix.
 pub fn write_atomic(path: &Path, text: &str) -> Result<(), ExperimentError> {
     let err = |source| ExperimentError::Write {
         path: path.to_path_buf(),
         source,
     };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(err)?;
-    }
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
-    std::fs::write(&tmp, text).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(dir).map_err(err)?;
+    let name = path.file_name().map_or("".into(), |n| n.to_string_lossy());
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp");
+    // The mode `std::fs::write` gives (0666 less the umask), not tempfile's private 0600:
+    // results are read by other users and jobs.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let mut tmp = builder.tempfile_in(dir).map_err(err)?;
+    tmp.write_all(text.as_bytes()).map_err(err)?;
+    tmp.as_file().sync_all().map_err(err)?;
+    tmp.persist(path).map_err(|e| err(e.error))?;
+    sync_dir(dir).map_err(err)
 }

@@ -1,60 +1,182 @@
 //! Provenance gathered once per run invocation: code commit and versions.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-/// `git rev-parse HEAD` run in `dir` (the config's directory), with `-dirty` when tracked
-/// files differ from it; `unknown` outside a repository or without git.
+use sha2::{Digest, Sha256};
+
+/// Hex digits of the change hash in a dirty commit (`<sha>-dirty-<hex>`).
+pub const DIRTY_HASH_HEX: usize = 12;
+
+/// The code a run used, for its records: the commit of the checkout holding `dir` (the
+/// config's directory).
+///
+/// - `<sha>` (`git rev-parse HEAD`) when the tree is clean;
+/// - `<sha>-dirty-<hash>` when tracked files differ from HEAD or untracked, not ignored files
+///   exist: `<hash>` is the first [`DIRTY_HASH_HEX`] hex digits of the sha256 of
+///   `git diff --binary HEAD` followed by each untracked file's name and contents, so the same
+///   changes give the same hash and different changes a different one;
+/// - `<sha>-dirty-unknown` when git names the commit but cannot list the changes;
+/// - `unknown` outside a repository or without git.
 ///
 /// Changes under `outputs` (the experiment's own output directory: its manifest, records and
-/// locks, rewritten by the run itself and by concurrent shards) do not make the tree dirty; a
-/// path outside the repository is ignored.
+/// locks, rewritten by the run itself and by concurrent shards) neither make the tree dirty nor
+/// enter the hash; a path outside the repository is ignored.
 pub fn git_commit(dir: &Path, outputs: &[&Path]) -> String {
     let dir = if dir.as_os_str().is_empty() {
         Path::new(".")
     } else {
         dir
     };
-    let git = |args: &[&str]| {
-        Command::new("git")
-            .args(args)
-            .current_dir(dir)
-            .stderr(Stdio::null())
-            .output()
-            .ok()
-            .filter(|out| out.status.success())
-            .map(|out| String::from_utf8_lossy(&out.stdout).trim().to_string())
-    };
-    let Some(commit) = git(&["rev-parse", "HEAD"]) else {
+    let Some(commit) = git(dir, &["rev-parse", "HEAD"]).map(|o| text(&o)) else {
         return "unknown".into();
     };
-    let top =
-        git(&["rev-parse", "--show-toplevel"]).and_then(|t| Path::new(&t).canonicalize().ok());
-    let excludes: Vec<String> = outputs
-        .iter()
-        .filter_map(|o| o.canonicalize().ok())
-        .filter(|o| top.as_ref().is_some_and(|t| o.starts_with(t)))
-        .map(|o| format!(":(exclude){}", o.display()))
-        .collect();
-    let clean = Command::new("git")
-        .args(["diff", "--quiet", "HEAD", "--"])
-        .args(&excludes)
-        .current_dir(dir)
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(true);
-    if clean {
-        commit
-    } else {
-        format!("{commit}-dirty")
+    match changes_hash(dir, outputs) {
+        Some(None) => commit,
+        Some(Some(hash)) => format!("{commit}-dirty-{hash}"),
+        None => format!("{commit}-dirty-unknown"),
     }
 }
 
-/// This crate's version plus what the runner reports.
+/// `None` when git fails; `Some(None)` for a clean tree, else `Some(Some(hash))`.
+fn changes_hash(dir: &Path, outputs: &[&Path]) -> Option<Option<String>> {
+    let top = git(dir, &["rev-parse", "--show-toplevel"])
+        .and_then(|t| PathBuf::from(text(&t)).canonicalize().ok())?;
+    let mut pathspec = vec![".".to_string()];
+    pathspec.extend(excludes(&top, outputs));
+    let pathspec: Vec<&str> = pathspec.iter().map(String::as_str).collect();
+    // Options that make the diff text independent of the user's diff settings.
+    let diff_args = [
+        "diff",
+        "HEAD",
+        "--binary",
+        "--full-index",
+        "--no-color",
+        "--no-ext-diff",
+        "--no-textconv",
+        "--no-renames",
+        "--src-prefix=a/",
+        "--dst-prefix=b/",
+        "--",
+    ];
+    let diff = git(&top, &[&diff_args[..], &pathspec].concat())?;
+    let ls_args = ["ls-files", "-z", "--others", "--exclude-standard", "--"];
+    let untracked = git(&top, &[&ls_args[..], &pathspec].concat())?;
+    let untracked: Vec<&[u8]> = untracked
+        .split(|&b| b == 0)
+        .filter(|n| !n.is_empty())
+        .collect();
+    if diff.is_empty() && untracked.is_empty() {
+        return Some(None);
+    }
+    let mut h = Sha256::new();
+    h.update(&diff);
+    for name in untracked {
+        h.update(b"\0untracked\0");
+        h.update(name);
+        h.update(b"\0");
+        hash_file(&mut h, &top.join(path_of(name)));
+    }
+    let digest = h.finalize();
+    Some(Some(
+        digest[..DIRTY_HASH_HEX / 2]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect(),
+    ))
+}
+
+/// `:(exclude)` pathspecs (relative to `top`, no wildcards) of the outputs inside the repository.
+fn excludes(top: &Path, outputs: &[&Path]) -> Vec<String> {
+    outputs
+        .iter()
+        .filter_map(|o| o.canonicalize().ok())
+        .filter_map(|o| {
+            let rel = o.strip_prefix(top).ok()?;
+            let rel = if rel.as_os_str().is_empty() {
+                ".".to_string()
+            } else {
+                rel.display().to_string()
+            };
+            Some(format!(":(exclude,literal){rel}"))
+        })
+        .collect()
+}
+
+/// Feeds a file's contents (a symlink's target path) and length to `h`; unreadable files
+/// count by name only.
+fn hash_file(h: &mut Sha256, path: &Path) {
+    if let Ok(target) = std::fs::read_link(path) {
+        h.update(b"symlink\0");
+        h.update(target.to_string_lossy().as_bytes());
+        return;
+    }
+    let Ok(mut f) = std::fs::File::open(path) else {
+        h.update(b"unreadable");
+        return;
+    };
+    let mut buf = vec![0u8; 1 << 16];
+    let mut len: u64 = 0;
+    loop {
+        match f.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => {
+                h.update(&buf[..n]);
+                len += n as u64;
+            }
+            Err(_) => {
+                h.update(b"unreadable");
+                break;
+            }
+        }
+    }
+    h.update(len.to_le_bytes());
+}
+
+#[cfg(unix)]
+fn path_of(name: &[u8]) -> PathBuf {
+    use std::os::unix::ffi::OsStrExt;
+    PathBuf::from(std::ffi::OsStr::from_bytes(name))
+}
+
+#[cfg(not(unix))]
+fn path_of(name: &[u8]) -> PathBuf {
+    PathBuf::from(String::from_utf8_lossy(name).into_owned())
+}
+
+/// Stdout of a successful `git args` run in `dir`.
+fn git(dir: &Path, args: &[&str]) -> Option<Vec<u8>> {
+    Command::new("git")
+        .args(args)
+        .current_dir(dir)
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .output()
+        .ok()
+        .filter(|out| out.status.success())
+        .map(|out| out.stdout)
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).trim().to_string()
+}
+
+/// The value recorded for a version that cannot be known.
+pub const UNKNOWN: &str = "unknown";
+
+/// This crate's version plus what the runner reports. `pbs_build` (the commit the `pbs`
+/// binary was built from) is always present: a runner that does not report it (the synthetic
+/// runner, tests) or reports it empty gets [`UNKNOWN`]; so does any other empty version.
 pub fn versions(runner: BTreeMap<String, String>) -> BTreeMap<String, String> {
     let mut v = runner;
     v.insert("experiments".into(), env!("CARGO_PKG_VERSION").into());
+    v.entry("pbs_build".into()).or_default();
+    for value in v.values_mut() {
+        if value.trim().is_empty() {
+            *value = UNKNOWN.into();
+        }
+    }
     v
 }

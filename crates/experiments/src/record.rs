@@ -29,9 +29,10 @@ pub struct TimingSummary {
 /// Where a record came from, so results can be traced to code and config.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
-    /// `git rev-parse HEAD` at run time, or `unknown`.
+    /// The config checkout's commit at run time: `<sha>`, `<sha>-dirty-<hash of the changes>`
+    /// or `unknown` ([`crate::provenance::git_commit`]).
     pub commit: String,
-    /// Crate and component versions.
+    /// Crate and component versions; always has `pbs_build` ([`crate::provenance::versions`]).
     pub versions: BTreeMap<String, String>,
     /// Hash of the experiment's set of runs.
     pub config_hash: String,

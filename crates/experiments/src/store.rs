@@ -1,10 +1,11 @@
 //! The result store: JSON Lines under `<output>/records/`, one file per writing process, each
-//! record appended with one `write` and an `fsync`. A process killed mid-write leaves at most
+//! record appended with one `write` and an `fsync` (`File::sync_all`) as its episode ends; the
+//! directory is synced when a records file is created. A process killed mid-write leaves at most
 //! one torn last line in its own file; readers drop it (with a warning) and the run reruns.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{ErrorKind, Write};
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -63,15 +64,31 @@ impl RecordWriter {
                 .open(&self.path)
                 .map_err(io(&self.path))?;
             // Make the new directory entry itself durable.
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
+            sync_dir(dir).map_err(io(dir))?;
             self.file = Some(f);
         }
         let f = self.file.as_mut().expect("opened above");
         f.write_all(line.as_bytes()).map_err(io(&self.path))?;
-        f.sync_data().map_err(io(&self.path))?;
+        // Data and metadata (the file's new length) reach the disk before the episode counts
+        // as done.
+        f.sync_all().map_err(io(&self.path))?;
         Ok(())
+    }
+}
+
+/// Syncs directory `dir` itself, so entries created or renamed in it survive a crash.
+/// A no-op where directories cannot be opened as files (not Unix) or a file system does not
+/// sync directories (`EINVAL`).
+pub(crate) fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    if !cfg!(unix) {
+        return Ok(());
+    }
+    match File::open(dir).and_then(|d| d.sync_all()) {
+        Err(e) if matches!(e.kind(), ErrorKind::InvalidInput | ErrorKind::Unsupported) => {
+            tracing::debug!(dir = %dir.display(), error = %e, "directory sync not supported here");
+            Ok(())
+        }
+        r => r,
     }
 }
 

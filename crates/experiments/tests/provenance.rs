@@ -50,7 +50,7 @@ fn own_outputs_do_not_make_the_tree_dirty() {
     // The run rewrites its own manifest: still the commit, unless nothing is excluded.
     std::fs::write(output.join("manifest.json"), "{\"rewritten\": true}\n").unwrap();
     assert_eq!(git_commit(&config_dir, &[&output]), head);
-    assert_eq!(git_commit(&config_dir, &[]), format!("{head}-dirty"));
+    assert!(git_commit(&config_dir, &[]).starts_with(&format!("{head}-dirty-")));
 
     // An output directory outside the repository is ignored, not an error.
     let elsewhere = scratch("provenance-outside");
@@ -62,21 +62,42 @@ fn own_outputs_do_not_make_the_tree_dirty() {
 
     // A changed config is code: dirty whatever the outputs.
     std::fs::write(config_dir.join("exp.toml"), "name = \"changed\"\n").unwrap();
-    assert_eq!(git_commit(&config_dir, &[&output]), format!("{head}-dirty"));
+    assert!(git_commit(&config_dir, &[&output]).starts_with(&format!("{head}-dirty-")));
+}
+
+/// A fresh empty directory in the system temp dir, with git's repository search stopped at
+/// the temp dir (`GIT_CEILING_DIRECTORIES`, inherited by the git that `git_commit` spawns), so
+/// it is outside any repository even where the temp dir itself lies inside one. The variable
+/// is set for the whole test process; it cannot hide the other test's repository, which git
+/// finds at or just above that test's directories, below the target dir, before reaching
+/// the temp dir.
+fn outside_any_repository() -> std::path::PathBuf {
+    let base = std::env::temp_dir().canonicalize().unwrap();
+    let dir = base.join(format!("provenance-outside-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::env::set_var("GIT_CEILING_DIRECTORIES", &base);
+    for var in ["GIT_DIR", "GIT_WORK_TREE"] {
+        std::env::remove_var(var);
+    }
+    dir
 }
 
 #[test]
 fn outside_a_repository_is_unknown() {
-    // The scratch base is inside this workspace's (ignored) target dir, so use the filesystem
-    // root's temp dir, which no repository contains on CI or here.
-    let dir = std::env::temp_dir();
-    if Command::new("git")
-        .args(["rev-parse", "HEAD"])
+    // Against git itself: the directory must not be in a repository for git either.
+    let dir = outside_any_repository();
+    let probe = Command::new("git")
+        .args(["rev-parse", "--git-dir"])
         .current_dir(&dir)
         .output()
-        .is_ok_and(|o| o.status.success())
-    {
-        return; // the temp dir is inside a repository on this machine: nothing to check
-    }
+        .expect("git runs");
+    assert!(
+        !probe.status.success(),
+        "{} is in a repository: {}",
+        dir.display(),
+        String::from_utf8_lossy(&probe.stdout)
+    );
     assert_eq!(git_commit(&dir, &[]), "unknown");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
