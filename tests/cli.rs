@@ -149,6 +149,55 @@ fn dry_run_lists_every_run() {
     assert_eq!(pending, 4, "{listing}");
 }
 
+/// The run ids `pbs dry-run` lists for the `pbs` decoder of experiments/quick.toml with its
+/// params replaced by `params` (and the model by the test model of its layout).
+fn quick_pbs_ids(dir: &Path, tag: &str, params: &str) -> Vec<String> {
+    let quick = std::fs::read_to_string(Path::new(ROOT).join("experiments/quick.toml")).unwrap();
+    let pbs_params =
+        "name = \"pbs\"\nkind = \"pbs\"\nparams = { horizon = 5, beam_width = 32, n_expand = 2 }";
+    assert!(quick.contains(pbs_params), "experiments/quick.toml changed");
+    let body = quick
+        .replace(
+            pbs_params,
+            &format!("name = \"pbs\"\nkind = \"pbs\"\nparams = {params}"),
+        )
+        .replace(
+            "model = \"../models/halfcheetah-medium-v5-long\"",
+            &format!("model = {:?}", test_model()),
+        )
+        .replace("output = \"../runs/quick\"", "output = \"out\"");
+    let path = dir.join(format!("{tag}.toml"));
+    std::fs::write(&path, body).unwrap();
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| l.split_whitespace().nth(5) == Some("pbs"))
+        .map(|l| l.split_whitespace().next().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn dry_run_gives_one_run_id_per_configuration() {
+    // Compared across spellings of PBS's defaults (delta 1, alpha 0.1): one set of ids; another
+    // delta gives others.
+    let dir = scratch("spellings");
+    let ids = quick_pbs_ids(&dir, "empty", "{}");
+    assert_eq!(ids.len(), 3, "one per seed");
+    for (tag, params) in [
+        ("int", "{ delta = 1 }"),
+        ("float", "{ delta = 1.0 }"),
+        ("both", "{ delta = 1.0, alpha = 0.1 }"),
+    ] {
+        assert_eq!(quick_pbs_ids(&dir, tag, params), ids, "{params}");
+    }
+    let other = quick_pbs_ids(&dir, "other", "{ delta = 2.0 }");
+    assert!(
+        other.iter().all(|id| !ids.contains(id)),
+        "{other:?} {ids:?}"
+    );
+}
+
 #[test]
 fn run_is_deterministic_normalised_and_reported() {
     let dir = scratch("run");

@@ -2,13 +2,14 @@
 
 use std::path::Path;
 
+use decoders::Registry;
 use experiments::{Experiment, Validators};
 
 use crate::runner::{ModelChecker, RegistryValidator};
 
-/// Loads and validates `config` (decoder params by the registry, models against their envs).
-/// Config errors print as `file:line:col: message`.
-pub fn experiment(config: &Path) -> anyhow::Result<Experiment> {
+/// Loads and validates `config` (decoder kinds and params by `registry`, models against their
+/// envs). Config errors print as `file:line:col: message`.
+pub fn experiment(config: &Path, registry: &Registry) -> anyhow::Result<Experiment> {
     if !config.is_file() {
         anyhow::bail!("{}: no such experiment file", config.display());
     }
@@ -17,7 +18,7 @@ pub fn experiment(config: &Path) -> anyhow::Result<Experiment> {
     let exp = experiments::load(
         config,
         Validators {
-            decoders: &RegistryValidator,
+            decoders: &RegistryValidator(registry),
             models: &ModelChecker,
         },
     )?;

@@ -1,4 +1,11 @@
-//! Subcommands of `pbs`, one file each.
+//! The `pbs` command line, one file per subcommand. Every subcommand runs with the
+//! [`Registry`] handed to [`main`]: the built-ins for the `pbs` binary, a user's own decoders
+//! and backends as well for a binary of theirs.
+
+use std::ffi::OsString;
+use std::io::IsTerminal;
+
+use decoders::Registry;
 
 mod load;
 mod merge;
@@ -34,14 +41,48 @@ enum Command {
     Toy(toy::ToyArgs),
 }
 
-/// Runs the chosen subcommand.
-pub fn run(cli: Cli) -> anyhow::Result<()> {
+/// The whole command line: logs to stderr (`RUST_LOG`, default `warn`), parses the process's
+/// arguments and runs the subcommand with `registry`; errors print as `error: ...` with their
+/// causes, and give a failure exit code.
+pub fn main(registry: Registry) -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        // Colour only on a terminal: a log redirected to a file stays plain text to parse
+        // (e.g. `python -m data.portfolio_log` on a `RUST_LOG=decoders::pbs=debug` log).
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+    let args = Cli::parse_from(std::env::args_os());
+    match run(args, &registry) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Parses `args` (the program name first, as `pbs dry-run FILE`) and runs the subcommand with
+/// `registry`, without touching logging or the exit code.
+pub fn run_args<I, T>(registry: &Registry, args: I) -> anyhow::Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    run(Cli::try_parse_from(args)?, registry)
+}
+
+/// Runs the chosen subcommand with `registry`.
+pub fn run(cli: Cli, registry: &Registry) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run(args) => run::run(args),
-        Command::DryRun(args) => run::dry_run(args),
+        Command::Run(args) => run::run(args, registry),
+        Command::DryRun(args) => run::dry_run(args, registry),
         Command::Report(args) => report::run(args),
-        Command::Slurm(args) => slurm::run(args),
+        Command::Slurm(args) => slurm::run(args, registry),
         Command::Merge(args) => merge::run(args),
-        Command::Toy(args) => toy::run(args),
+        Command::Toy(args) => toy::run(args, registry),
     }
 }

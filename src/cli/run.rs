@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use decoders::Registry;
 use experiments::{Progress, RunOptions, Shard};
 
 use crate::runner::TaskRunner;
@@ -42,11 +43,12 @@ pub struct DryRunArgs {
 }
 
 /// Validates the config, then runs every unfinished episode and prints what was done.
-pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let exp = super::load::experiment(&args.config)?;
+pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
+    let exp = super::load::experiment(&args.config, registry)?;
     let threads = args.threads.map_or(exp.threads, usize::from);
     let assets = locomotion::assets_dir_from_env()?;
     let runner = TaskRunner::new(
+        registry,
         assets,
         args.intra_threads
             .map_or_else(|| intra_threads(threads), usize::from),
@@ -80,8 +82,8 @@ fn intra_threads(episodes: usize) -> usize {
 }
 
 /// Validates the config and prints the runs it expands to.
-pub fn dry_run(args: DryRunArgs) -> anyhow::Result<()> {
-    let exp = super::load::experiment(&args.config)?;
+pub fn dry_run(args: DryRunArgs, registry: &Registry) -> anyhow::Result<()> {
+    let exp = super::load::experiment(&args.config, registry)?;
     print!(
         "{}",
         experiments::dry_run(&exp, args.shard, &args.datasets)?

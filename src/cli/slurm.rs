@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use decoders::Registry;
 use experiments::slurm::{write_slurm_script, SlurmOptions};
 
 /// Arguments of `pbs slurm`.
@@ -28,8 +29,8 @@ pub struct SlurmArgs {
 }
 
 /// Validates the config (so a bad one fails here, not in every array task) and writes the script.
-pub fn run(args: SlurmArgs) -> anyhow::Result<()> {
-    let exp = super::load::experiment(&args.config)?;
+pub fn run(args: SlurmArgs, registry: &Registry) -> anyhow::Result<()> {
+    let exp = super::load::experiment(&args.config, registry)?;
     let pbs = std::env::current_exe().context("locating the pbs binary")?;
     let config = std::path::absolute(&args.config)
         .with_context(|| format!("resolving {}", args.config.display()))?;

@@ -1,8 +1,9 @@
-//! `pbs toy`: the portfolio example of the PBS paper, solved by every backend.
+//! `pbs toy`: the portfolio example of the PBS paper, solved by every registered backend.
 
 use anyhow::Context;
+use decoders::{BackendSpec, Registry};
 use ndarray::array;
-use portfolio::{BackendKind, PortfolioProblem};
+use portfolio::PortfolioProblem;
 
 /// Arguments of `pbs toy`.
 #[derive(Debug, clap::Args)]
@@ -15,8 +16,9 @@ pub struct ToyArgs {
     alpha: f64,
 }
 
-/// Solves the example (mu = (0.7, 0.4, 0.2), u = (0.6, 0.3, 0.2)) and prints the weights.
-pub fn run(args: ToyArgs) -> anyhow::Result<()> {
+/// Solves the example (mu = (0.7, 0.4, 0.2), u = (0.6, 0.3, 0.2)) with every backend of
+/// `registry` (default parameters) and prints the weights.
+pub fn run(args: ToyArgs, registry: &Registry) -> anyhow::Result<()> {
     let similarity = array![[1.0, 0.25, 0.25], [0.25, 1.0, 0.5], [0.25, 0.5, 1.0]];
     let problem = PortfolioProblem::new(
         vec![0.7, 0.4, 0.2],
@@ -34,14 +36,16 @@ pub fn run(args: ToyArgs) -> anyhow::Result<()> {
         "{:<10} {:>10} {:>10} {:>10} {:>12} {:>10} {:>12}",
         "backend", "w1", "w2", "w3", "objective", "iters", "time"
     );
-    for kind in BackendKind::ALL {
-        let sol = kind
-            .build()
+    for name in registry.backend_names() {
+        let backend = registry
+            .build_backend(&BackendSpec::named(name))
+            .with_context(|| format!("backend {name}"))?;
+        let sol = backend
             .solve(&problem)
-            .with_context(|| format!("backend {kind}"))?;
+            .with_context(|| format!("backend {name}"))?;
         println!(
             "{:<10} {:>10.7} {:>10.7} {:>10.7} {:>12.7} {:>10} {:>12?}",
-            kind.name(),
+            name,
             sol.weights[0],
             sol.weights[1],
             sol.weights[2],

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use decoders::{build_decoder, PlanDiagnostics, PlanRng, Planner, PlannerConfig};
+use decoders::{PlanDiagnostics, PlanRng, Planner, PlannerConfig, Registry};
 use experiments::{
     Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, RunError, RunSpec,
     StepReport,
@@ -16,22 +16,25 @@ use tt_model::{Discretizer, OnnxOptions};
 
 use super::models::ModelPool;
 
-/// Plays episodes of any registered env with any exported model and registered decoder.
-/// Shared by all worker threads: MuJoCo models and ONNX sessions are loaded once and reused,
-/// each episode gets its own simulation state, decoder and generator.
+/// Plays episodes of any registered env with any exported model and any decoder of its
+/// [`Registry`]. Shared by all worker threads: MuJoCo models and ONNX sessions are loaded once
+/// and reused, each episode gets its own simulation state, decoder and generator.
 #[derive(Debug)]
-pub struct TaskRunner {
+pub struct TaskRunner<'a> {
+    registry: &'a Registry,
     assets: std::path::PathBuf,
     envs: Mutex<HashMap<EnvId, EnvFactory>>,
     models: ModelPool,
     intra_threads: usize,
 }
 
-impl TaskRunner {
-    /// A runner reading MuJoCo assets from `assets` whose ONNX sessions use `intra_threads`
-    /// threads each (1 when several episodes run at once, so they do not oversubscribe).
-    pub fn new(assets: std::path::PathBuf, intra_threads: usize) -> Self {
+impl<'a> TaskRunner<'a> {
+    /// A runner building decoders with `registry`, reading MuJoCo assets from `assets`, whose
+    /// ONNX sessions use `intra_threads` threads each (1 when several episodes run at once, so
+    /// they do not oversubscribe).
+    pub fn new(registry: &'a Registry, assets: std::path::PathBuf, intra_threads: usize) -> Self {
         TaskRunner {
+            registry,
             assets,
             envs: Mutex::new(HashMap::new()),
             models: ModelPool::new(OnnxOptions {
@@ -236,7 +239,7 @@ impl EpisodeDiagnostics {
     }
 }
 
-impl EpisodeRunner for TaskRunner {
+impl EpisodeRunner for TaskRunner<'_> {
     fn run_episode(
         &self,
         spec: &RunSpec,
@@ -259,7 +262,7 @@ impl EpisodeRunner for TaskRunner {
             .models
             .take(&spec.model, &spec.model_hash)
             .map_err(RunError::new)?;
-        let result = play(spec, id, &mut *env, &mut model, observer);
+        let result = play(self.registry, spec, id, &mut *env, &mut model, observer);
         self.models.give_back(model);
         result
     }
@@ -310,6 +313,7 @@ fn onnxruntime_version() -> String {
 }
 
 fn play(
+    registry: &Registry,
     spec: &RunSpec,
     id: EnvId,
     env: &mut dyn locomotion::Env,
@@ -319,7 +323,9 @@ fn play(
     let meta = model.metadata().clone();
     let discretizer = Discretizer::from_metadata(&meta)
         .map_err(|e| RunError::new(format!("model {}: {e}", spec.model.display())))?;
-    let decoder = build_decoder(&spec.decoder_kind, spec.params.clone())
+    // The params are the registry's resolved table (what the record holds and the id hashes).
+    let decoder = registry
+        .build(&spec.decoder_kind, &spec.params)
         .map_err(|e| RunError::new(e.to_string()))?;
     let mut planner = Planner::new(
         decoder,

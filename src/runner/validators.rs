@@ -4,33 +4,37 @@
 
 use std::path::Path;
 
-use decoders::{build_decoder, decoder_names, ConfigError};
+use decoders::{ConfigError, Registry};
 use experiments::{DecoderValidator, EnvModelChecker, ModelInfo, ParamError};
 use locomotion::EnvId;
 use tt_model::{ModelMetadata, OnnxModel, OnnxOptions};
 
-/// Validates decoder tables by building the decoder, so a config is accepted exactly when the
-/// registry can construct what it names.
-#[derive(Debug, Default, Clone, Copy)]
-pub struct RegistryValidator;
+/// The config loader's view of a [`Registry`]: its decoder kinds, and each kind's parameters
+/// resolved (typed, defaults filled in, checked) by the registry.
+#[derive(Debug, Clone, Copy)]
+pub struct RegistryValidator<'a>(pub &'a Registry);
 
-impl DecoderValidator for RegistryValidator {
+impl DecoderValidator for RegistryValidator<'_> {
     fn kinds(&self) -> Vec<String> {
-        decoder_names().into_iter().map(String::from).collect()
+        self.0
+            .decoder_kinds()
+            .into_iter()
+            .map(String::from)
+            .collect()
     }
 
-    fn validate(&self, kind: &str, params: &toml::Table) -> Result<(), ParamError> {
-        build_decoder(kind, params.clone())
-            .map(|_| ())
-            .map_err(param_error)
+    fn resolve(&self, kind: &str, params: &toml::Table) -> Result<toml::Table, ParamError> {
+        self.0.resolve(kind, params).map_err(param_error)
     }
 }
 
-/// Maps a registry error to the field it names, so the config loader can point at that key.
+/// A registry error as the config loader's [`ParamError`], with the field it names.
 fn param_error(e: ConfigError) -> ParamError {
     match e {
-        ConfigError::Value { field, reason, .. } => ParamError::field(field, reason),
-        ConfigError::Parse { message, .. } => ParamError::from_message(message),
+        ConfigError::Param { error, .. } => ParamError {
+            field: error.field,
+            message: error.reason,
+        },
         other => ParamError {
             field: None,
             message: other.to_string(),
@@ -109,16 +113,21 @@ mod tests {
 
     #[test]
     fn registry_errors_name_their_field() {
-        // Compared against the decoders registry's own validation of a known-bad table.
-        let v = RegistryValidator;
+        // Compared against the decoders registry's own resolution of the same tables.
+        let registry = Registry::with_builtins();
+        let v = RegistryValidator(&registry);
         let bad: toml::Table = toml::from_str("beam_width = 0").unwrap();
-        let e = v.validate("beam", &bad).unwrap_err();
+        let e = v.resolve("beam", &bad).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("beam_width"), "{e}");
         let unknown: toml::Table = toml::from_str("widht = 3").unwrap();
-        let e = v.validate("beam", &unknown).unwrap_err();
+        let e = v.resolve("beam", &unknown).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("widht"), "{e}");
-        assert!(v.validate("beam", &toml::Table::new()).is_ok());
-        assert!(v.kinds().contains(&"pbs".to_string()));
+        let empty = toml::Table::new();
+        assert_eq!(
+            v.resolve("beam", &empty).unwrap(),
+            registry.resolve("beam", &empty).unwrap()
+        );
+        assert_eq!(v.kinds(), registry.decoder_kinds());
     }
 
     #[test]

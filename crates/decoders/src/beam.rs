@@ -1,10 +1,11 @@
 //! `beam`: TT's `beam_plan`. Score = discounted return estimate under the raw softmax, prune =
 //! the top `beam_width`, plan = the best beam.
 
-use crate::config::{parse, TtSearchParams};
+use crate::config::TtSearchParams;
 use crate::decoder::{top_k_indices, Candidates, Decoder, SearchConfig};
 use crate::diagnostics::StepDiagnostics;
-use crate::{ConfigError, DecodeError, PlanRng};
+use crate::params::ParamError;
+use crate::{DecodeError, PlanRng};
 
 /// TT's beam search.
 #[derive(Debug, Clone)]
@@ -13,17 +14,12 @@ pub struct BeamSearch {
 }
 
 impl BeamSearch {
-    /// Beam search with validated parameters.
-    pub fn new(params: &TtSearchParams) -> Result<Self, ConfigError> {
+    /// Beam search with TT's search parameters; `Err` names a field out of range.
+    pub fn new(params: &TtSearchParams) -> Result<Self, ParamError> {
         Ok(Self {
-            config: params.build("beam")?,
+            config: params.search_config()?,
         })
     }
-}
-
-/// Registry constructor.
-pub(crate) fn build(table: toml::Table) -> Result<Box<dyn Decoder>, ConfigError> {
-    Ok(Box::new(BeamSearch::new(&parse("beam", table)?)?))
 }
 
 impl Decoder for BeamSearch {

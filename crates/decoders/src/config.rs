@@ -1,10 +1,10 @@
-//! Decoder configuration from TOML: TT's search parameters (shared by the tree decoders), the
-//! "none" spelling for optional filters, and table parsing with errors that list the fields.
+//! TT's search parameters (shared by the tree decoders), the checks of the fields decoders
+//! share, and the `"none"` spelling of optional numbers (TOML has no null).
 
 use crate::filters::{Cdf, FilterChain, TopK};
-use crate::{ConfigError, SearchConfig};
-use serde::de::DeserializeOwned;
-use serde::{Deserialize, Deserializer, Serialize};
+use crate::params::{ParamError, Params};
+use crate::{Registry, SearchConfig};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// TT's `beam_plan` parameters. Defaults are TT's locomotion defaults (horizon 15, beam 128,
 /// n_expand 2, k_obs 1, k_act none, cdf_obs none, cdf_act 0.6, context 5, discount 0.99).
@@ -21,16 +21,16 @@ pub struct TtSearchParams {
     /// Children per beam per step.
     pub n_expand: usize,
     /// Top-k of observation tokens (1 = greedy).
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub k_obs: Option<usize>,
     /// Top-k of action tokens.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub k_act: Option<usize>,
     /// TT cdf filter of observation tokens.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub cdf_obs: Option<f64>,
     /// TT cdf filter of action tokens.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub cdf_act: Option<f64>,
     /// Context window in transitions.
     pub max_context_transitions: usize,
@@ -55,17 +55,13 @@ impl Default for TtSearchParams {
 }
 
 impl TtSearchParams {
-    /// Validates the parameters into a [`SearchConfig`] with TT's filter chains.
-    pub fn build(&self, decoder: &'static str) -> Result<SearchConfig, ConfigError> {
-        positive(decoder, "horizon", self.horizon)?;
-        positive(decoder, "beam_width", self.beam_width)?;
-        positive(decoder, "n_expand", self.n_expand)?;
-        positive(
-            decoder,
-            "max_context_transitions",
-            self.max_context_transitions,
-        )?;
-        check_discount(decoder, self.discount)?;
+    /// The [`SearchConfig`] with TT's filter chains; `Err` names the first field out of range.
+    pub fn search_config(&self) -> Result<SearchConfig, ParamError> {
+        positive("horizon", self.horizon)?;
+        positive("beam_width", self.beam_width)?;
+        positive("n_expand", self.n_expand)?;
+        positive("max_context_transitions", self.max_context_transitions)?;
+        check_discount(self.discount)?;
         Ok(SearchConfig {
             horizon: self.horizon,
             beam_width: self.beam_width,
@@ -73,32 +69,36 @@ impl TtSearchParams {
             max_context_transitions: self.max_context_transitions,
             discount: self.discount,
             action_filters: FilterChain::tt(
-                top_k(decoder, "k_act", self.k_act)?,
-                cdf(decoder, "cdf_act", self.cdf_act)?,
+                top_k("k_act", self.k_act)?,
+                cdf("cdf_act", self.cdf_act)?,
             ),
             observation_filters: FilterChain::tt(
-                top_k(decoder, "k_obs", self.k_obs)?,
-                cdf(decoder, "cdf_obs", self.cdf_obs)?,
+                top_k("k_obs", self.k_obs)?,
+                cdf("cdf_obs", self.cdf_obs)?,
             ),
         })
     }
 }
 
-pub(crate) fn positive(
-    decoder: &'static str,
-    field: &'static str,
-    x: usize,
-) -> Result<(), ConfigError> {
+impl Params for TtSearchParams {
+    fn resolve(self, _: &Registry) -> Result<Self, ParamError> {
+        self.search_config()?;
+        Ok(self)
+    }
+}
+
+/// `x >= 1`.
+pub fn positive(field: &str, x: usize) -> Result<(), ParamError> {
     if x == 0 {
-        return Err(value_err(decoder, field, "must be at least 1"));
+        return Err(ParamError::field(field, "must be at least 1"));
     }
     Ok(())
 }
 
-pub(crate) fn check_discount(decoder: &'static str, g: f64) -> Result<(), ConfigError> {
+/// A discount in `(0, 1]`.
+pub fn check_discount(g: f64) -> Result<(), ParamError> {
     if !(g > 0.0 && g <= 1.0) {
-        return Err(value_err(
-            decoder,
+        return Err(ParamError::field(
             "discount",
             format!("{g} is not in (0, 1]"),
         ));
@@ -106,92 +106,49 @@ pub(crate) fn check_discount(decoder: &'static str, g: f64) -> Result<(), Config
     Ok(())
 }
 
-pub(crate) fn top_k(
-    decoder: &'static str,
-    field: &'static str,
-    k: Option<usize>,
-) -> Result<Option<TopK>, ConfigError> {
-    k.map(|k| TopK::new(k).ok_or_else(|| value_err(decoder, field, "top-k must be at least 1")))
+/// A finite number `>= 0`.
+pub fn non_negative(field: &str, x: f64) -> Result<(), ParamError> {
+    if !(x.is_finite() && x >= 0.0) {
+        return Err(ParamError::field(
+            field,
+            format!("{x} must be finite and >= 0"),
+        ));
+    }
+    Ok(())
+}
+
+/// The top-k filter of `field`, if set.
+pub fn top_k(field: &str, k: Option<usize>) -> Result<Option<TopK>, ParamError> {
+    k.map(|k| TopK::new(k).ok_or_else(|| ParamError::field(field, "top-k must be at least 1")))
         .transpose()
 }
 
-pub(crate) fn cdf(
-    decoder: &'static str,
-    field: &'static str,
-    c: Option<f64>,
-) -> Result<Option<Cdf>, ConfigError> {
-    c.map(|c| Cdf::new(c).ok_or_else(|| value_err(decoder, field, format!("{c} is not in [0, 1]"))))
+/// TT's cdf filter of `field`, if set.
+pub fn cdf(field: &str, c: Option<f64>) -> Result<Option<Cdf>, ParamError> {
+    c.map(|c| Cdf::new(c).ok_or_else(|| ParamError::field(field, format!("{c} is not in [0, 1]"))))
         .transpose()
-}
-
-/// A [`ConfigError::Value`] for `field` of `decoder`.
-pub fn value_err(
-    decoder: &'static str,
-    field: &'static str,
-    reason: impl Into<String>,
-) -> ConfigError {
-    ConfigError::Value {
-        decoder,
-        field,
-        reason: reason.into(),
-    }
-}
-
-/// Deserializes `T` from `table`; errors name the decoder and (through serde) the allowed
-/// fields.
-pub fn parse<T: DeserializeOwned>(
-    decoder: &'static str,
-    table: toml::Table,
-) -> Result<T, ConfigError> {
-    table
-        .try_into()
-        .map_err(|e: toml::de::Error| ConfigError::Parse {
-            decoder,
-            message: e.message().trim().to_string(),
-        })
-}
-
-/// Splits `table` into the decoder-specific `fields` (parsed as `E`) and the rest (parsed as
-/// TT's search parameters), so the shared parameters are declared once and both halves still
-/// reject unknown fields.
-pub fn parse_with_search<E: DeserializeOwned>(
-    decoder: &'static str,
-    mut table: toml::Table,
-    fields: &[&str],
-) -> Result<(TtSearchParams, E), ConfigError> {
-    let mut own = toml::Table::new();
-    for f in fields {
-        if let Some(v) = table.remove(*f) {
-            own.insert((*f).to_string(), v);
-        }
-    }
-    let search = parse::<TtSearchParams>(decoder, table).map_err(|e| match e {
-        ConfigError::Parse { decoder, message } => ConfigError::Parse {
-            decoder,
-            message: format!("{message}, or one of the {decoder} fields {fields:?}"),
-        },
-        other => other,
-    })?;
-    Ok((search, parse(decoder, own)?))
-}
-
-/// An optional number that TOML spells as a number or `"none"`.
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum NoneOr<T> {
-    Value(T),
-    Word(String),
 }
 
 /// Deserializes a number, or the string `"none"` as `None`.
-pub(crate) fn none_or<'de, D: Deserializer<'de>, T: Deserialize<'de>>(
+pub fn none_or<'de, D: Deserializer<'de>, T: serde::de::DeserializeOwned>(
     d: D,
 ) -> Result<Option<T>, D::Error> {
-    match NoneOr::<T>::deserialize(d)? {
-        NoneOr::Value(v) => Ok(Some(v)),
-        NoneOr::Word(w) if w.eq_ignore_ascii_case("none") => Ok(None),
-        NoneOr::Word(w) => Err(serde::de::Error::custom(format!(
+    match toml::Value::deserialize(d)? {
+        toml::Value::String(w) if w.eq_ignore_ascii_case("none") => Ok(None),
+        toml::Value::String(w) => Err(serde::de::Error::custom(format!(
             "expected a number or \"none\", found {w:?}"
         ))),
+        other => other
+            .try_into()
+            .map(Some)
+            .map_err(|e: toml::de::Error| serde::de::Error::custom(e.message().trim())),
+    }
+}
+
+/// Serializes `None` as the string `"none"`, the spelling [`none_or`] reads.
+pub fn none_word<S: Serializer, T: Serialize>(v: &Option<T>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        Some(x) => x.serialize(s),
+        None => s.serialize_str("none"),
     }
 }

@@ -4,10 +4,11 @@
 //! same token at the same action dimension at this step (Hamming diversity on the action
 //! tokens). With one group it is exactly beam search.
 
-use crate::config::{none_or, parse_with_search, value_err};
+use crate::config::{non_negative, none_or, none_word, TtSearchParams};
 use crate::decoder::{Candidates, Decoder, SearchConfig};
 use crate::diagnostics::StepDiagnostics;
-use crate::{ConfigError, DecodeError, PlanRng};
+use crate::params::{Extension, ParamError};
+use crate::{DecodeError, PlanRng, Registry};
 use serde::{Deserialize, Serialize};
 
 /// The parameters diverse beam search adds to TT's.
@@ -16,7 +17,7 @@ use serde::{Deserialize, Serialize};
 pub struct DiverseParams {
     /// Number of groups `G`; `"none"` (default) means one group per beam, which the authors
     /// report works best. Must divide `beam_width`.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub groups: Option<usize>,
     /// Penalty `lambda` per repeated action token (the authors use 0.2 to 0.8).
     pub diversity: f64,
@@ -31,8 +32,27 @@ impl Default for DiverseParams {
     }
 }
 
-/// The fields of [`DiverseParams`] (split off the table before TT's parameters are parsed).
-pub const FIELDS: &[&str] = &["groups", "diversity"];
+impl DiverseParams {
+    /// The number of groups with `beam_width` beams; `Err` when it does not divide them.
+    fn groups(&self, beam_width: usize) -> Result<usize, ParamError> {
+        let groups = self.groups.unwrap_or(beam_width);
+        if groups == 0 || !beam_width.is_multiple_of(groups) {
+            return Err(ParamError::field(
+                "groups",
+                format!("{groups} does not divide beam_width {beam_width}"),
+            ));
+        }
+        Ok(groups)
+    }
+}
+
+impl Extension for DiverseParams {
+    fn resolve(self, search: &TtSearchParams, _: &Registry) -> Result<Self, ParamError> {
+        self.groups(search.beam_width)?;
+        non_negative("diversity", self.diversity)?;
+        Ok(self)
+    }
+}
 
 /// Diverse beam search.
 #[derive(Debug, Clone)]
@@ -44,27 +64,11 @@ pub struct DiverseBeam {
 }
 
 impl DiverseBeam {
-    /// Diverse beam search with validated parameters.
-    pub fn new(
-        search: &crate::config::TtSearchParams,
-        params: &DiverseParams,
-    ) -> Result<Self, ConfigError> {
-        let config = search.build("diverse_beam")?;
-        let groups = params.groups.unwrap_or(config.beam_width);
-        if groups == 0 || config.beam_width % groups != 0 {
-            return Err(value_err(
-                "diverse_beam",
-                "groups",
-                format!("{groups} does not divide beam_width {}", config.beam_width),
-            ));
-        }
-        if !(params.diversity.is_finite() && params.diversity >= 0.0) {
-            return Err(value_err(
-                "diverse_beam",
-                "diversity",
-                "must be finite and >= 0",
-            ));
-        }
+    /// Diverse beam search; `Err` names a field out of range.
+    pub fn new(search: &TtSearchParams, params: &DiverseParams) -> Result<Self, ParamError> {
+        let config = search.search_config()?;
+        let groups = params.groups(config.beam_width)?;
+        non_negative("diversity", params.diversity)?;
         Ok(Self {
             config,
             groups,
@@ -72,12 +76,6 @@ impl DiverseBeam {
             counts: Vec::new(),
         })
     }
-}
-
-/// Registry constructor.
-pub(crate) fn build(table: toml::Table) -> Result<Box<dyn Decoder>, ConfigError> {
-    let (search, own) = parse_with_search::<DiverseParams>("diverse_beam", table, FIELDS)?;
-    Ok(Box::new(DiverseBeam::new(&search, &own)?))
 }
 
 impl Decoder for DiverseBeam {

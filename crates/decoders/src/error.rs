@@ -2,6 +2,8 @@
 
 use tt_model::ModelError;
 
+use crate::params::ParamError;
+
 /// Why a plan could not be produced. Every variant names the planning step (`t` within the
 /// horizon) or input concerned, so that a failure deep inside an episode can be traced.
 #[derive(Debug, thiserror::Error)]
@@ -63,40 +65,23 @@ pub enum DecodeError {
     },
 }
 
-/// Why a decoder could not be built from its configuration.
+/// Why a decoder could not be resolved or built from its configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConfigError {
-    /// The decoder name is not registered.
-    #[error("unknown decoder {name:?}; registered decoders: {allowed:?}")]
+    /// The decoder kind is not registered.
+    #[error("unknown decoder kind {name:?}; registered: {}", allowed.join(", "))]
     UnknownDecoder {
-        /// The requested name.
+        /// The requested kind.
         name: String,
-        /// The registered names.
-        allowed: Vec<&'static str>,
+        /// The registered kinds.
+        allowed: Vec<String>,
     },
-    /// The table has no `name` key (only for [`crate::build_decoder_from_table`]).
-    #[error("decoder table has no string field `name`; registered decoders: {allowed:?}")]
-    MissingName {
-        /// The registered names.
-        allowed: Vec<&'static str>,
-    },
-    /// The table does not deserialize (unknown field, wrong type); the message lists the
-    /// decoder's fields.
-    #[error("decoder {decoder:?}: {message}")]
-    Parse {
-        /// Decoder name.
-        decoder: &'static str,
-        /// The deserializer's message (it names the field and the allowed ones).
-        message: String,
-    },
-    /// A field has a value outside its domain.
-    #[error("decoder {decoder:?}: field `{field}`: {reason}")]
-    Value {
-        /// Decoder name.
-        decoder: &'static str,
-        /// Field name.
-        field: &'static str,
-        /// Why the value is rejected.
-        reason: String,
+    /// A parameter is unknown, of the wrong type or out of range.
+    #[error("decoder {decoder:?}: {error}")]
+    Param {
+        /// Decoder kind.
+        decoder: String,
+        /// The field and why.
+        error: ParamError,
     },
 }

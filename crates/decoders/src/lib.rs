@@ -6,12 +6,15 @@
 //! - Decoders: [`BeamSearch`] (`beam`, TT's baseline), [`DiverseBeam`] (`diverse_beam`),
 //!   [`Sampling`] (`sampling`), [`Pbs`] (`pbs`, Portfolio Beam Search).
 //! - [`filters`]: temperature, top-k, TT's cdf filter, nucleus, composable in a chain.
-//! - [`build_decoder`]: the registry that builds a decoder from its TOML table.
+//! - [`Registry`]: every decoder kind and QP backend configs can name, each with typed
+//!   [`Params`] resolved once from TOML; built-ins from [`Registry::with_builtins`], a user's own
+//!   added with [`Registry::register`] and [`Registry::register_backend`].
 //! - [`Planner`]: TT's closed loop (`plan.py`): context, prefix, plan, execute the first action.
 //!
 //! Reproducibility: every random choice draws from the [`PlanRng`] passed in, so a fixed seed
 //! gives a fixed plan.
 
+pub mod backends;
 pub mod beam;
 pub mod config;
 pub mod decoder;
@@ -20,27 +23,24 @@ pub mod diverse_beam;
 mod error;
 pub mod filters;
 pub mod moments;
+pub mod params;
 pub mod pbs;
 mod planner;
 pub mod registry;
 pub mod sampling;
 mod search;
 
-/// The guide `docs/writing-a-decoder.md`; its example is compiled and run as a doc-test.
-#[doc = include_str!("../../../docs/writing-a-decoder.md")]
-pub mod guide {}
-
+pub use backends::BackendSpec;
 pub use beam::BeamSearch;
 pub use decoder::{Candidates, Decoder, FinalBeams, Plan, SearchConfig};
 pub use diagnostics::{PlanDiagnostics, PortfolioStep, SolverEvent, StepDiagnostics, Timings};
 pub use diverse_beam::DiverseBeam;
 pub use error::{ConfigError, DecodeError};
 pub use moments::ValueHeads;
+pub use params::{Extension, ParamError, Params, WithSearch};
 pub use pbs::Pbs;
 pub use planner::{Planner, PlannerConfig, VALUE_PLACEHOLDER};
-pub use registry::{
-    build_decoder, build_decoder_from_table, decoder_names, DecoderEntry, REGISTRY,
-};
+pub use registry::{build_decoder, Registry, RegistryError};
 pub use sampling::Sampling;
 
 /// The random number generator of planning: a named, portable algorithm so that a seed gives

@@ -16,12 +16,14 @@
 //! either fall back to TT's top-b prune for that step (`on_failure = "top_b"`) or stop with an
 //! error (`"error"`). Every failure is recorded in the step's diagnostics and logged.
 
-use crate::config::{parse_with_search, value_err, TtSearchParams};
+use crate::backends::BackendSpec;
+use crate::config::{non_negative, TtSearchParams};
 use crate::decoder::{argmax_by, top_k_indices, Candidates, Decoder, FinalBeams, SearchConfig};
 use crate::diagnostics::{PortfolioStep, SolverEvent, StepDiagnostics};
 use crate::moments::ValueHeads;
-use crate::{ConfigError, DecodeError, PlanRng};
-use portfolio::{BackendKind, PortfolioProblem, QpBackend, SimilarityTracker};
+use crate::params::{Extension, ParamError};
+use crate::{DecodeError, PlanRng, Registry};
+use portfolio::{PortfolioProblem, QpBackend, SimilarityTracker};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -50,6 +52,7 @@ pub enum Select {
 
 /// The parameters PBS adds to TT's. Defaults: the paper's `delta = 1`, `alpha = 0.1`, the
 /// native QP backend, retry with OSQP, then top-b; `select = "max_weight"`; calibrated.
+/// Backends are named through the [`Registry`] (a user's registered backend too).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PbsParams {
@@ -58,9 +61,9 @@ pub struct PbsParams {
     /// L2 weight `alpha >= 0` (spreads the weights).
     pub alpha: f64,
     /// Backend solving each step.
-    pub backend: BackendKind,
+    pub backend: BackendSpec,
     /// Backends tried in order when the previous one failed.
-    pub retry_backends: Vec<BackendKind>,
+    pub retry_backends: Vec<BackendSpec>,
     /// What to do when all backends failed.
     pub on_failure: FailurePolicy,
     /// Which final beam supplies the plan.
@@ -74,8 +77,8 @@ impl Default for PbsParams {
         Self {
             delta: 1.0,
             alpha: 0.1,
-            backend: BackendKind::Native,
-            retry_backends: vec![BackendKind::Osqp],
+            backend: BackendSpec::named("native"),
+            retry_backends: vec![BackendSpec::named("osqp")],
             on_failure: FailurePolicy::TopB,
             select: Select::MaxWeight,
             calibrated: true,
@@ -83,16 +86,39 @@ impl Default for PbsParams {
     }
 }
 
-/// The fields of [`PbsParams`].
-pub const FIELDS: &[&str] = &[
-    "delta",
-    "alpha",
-    "backend",
-    "retry_backends",
-    "on_failure",
-    "select",
-    "calibrated",
-];
+impl PbsParams {
+    /// `delta` and `alpha` finite and `>= 0`.
+    fn check_weights(&self) -> Result<(), ParamError> {
+        non_negative("delta", self.delta)?;
+        non_negative("alpha", self.alpha)
+    }
+
+    /// The backend chain, `backend` then `retry_backends`, each with the config path that
+    /// names it.
+    fn chain(&self) -> impl Iterator<Item = (String, &BackendSpec)> {
+        std::iter::once(("backend".to_string(), &self.backend)).chain(
+            self.retry_backends
+                .iter()
+                .enumerate()
+                .map(|(i, b)| (format!("retry_backends[{i}]"), b)),
+        )
+    }
+}
+
+impl Extension for PbsParams {
+    /// Checks `delta` and `alpha` and resolves every backend's parameters through `registry`.
+    fn resolve(mut self, _: &TtSearchParams, registry: &Registry) -> Result<Self, ParamError> {
+        self.check_weights()?;
+        let resolved = self
+            .chain()
+            .map(|(path, spec)| registry.resolve_backend(spec).map_err(|e| e.under(&path)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut resolved = resolved.into_iter();
+        self.backend = resolved.next().expect("the chain starts with `backend`");
+        self.retry_backends = resolved.collect();
+        Ok(self)
+    }
+}
 
 /// What the last scored step left for `select`.
 #[derive(Debug, Clone, Default)]
@@ -121,12 +147,17 @@ impl std::fmt::Debug for Pbs {
 }
 
 impl Pbs {
-    /// PBS with validated parameters.
-    pub fn new(search: &TtSearchParams, params: &PbsParams) -> Result<Self, ConfigError> {
-        let backends = std::iter::once(params.backend)
-            .chain(params.retry_backends.iter().copied())
-            .map(BackendKind::build)
-            .collect();
+    /// PBS with its backends built by `registry` (`params.backend`, then
+    /// `params.retry_backends`); `Err` names a field out of range or an unknown backend.
+    pub fn new(
+        search: &TtSearchParams,
+        params: &PbsParams,
+        registry: &Registry,
+    ) -> Result<Self, ParamError> {
+        let backends = params
+            .chain()
+            .map(|(path, spec)| registry.build_backend(spec).map_err(|e| e.under(&path)))
+            .collect::<Result<Vec<_>, _>>()?;
         Self::with_backends(search, params, backends)
     }
 
@@ -136,20 +167,11 @@ impl Pbs {
         search: &TtSearchParams,
         params: &PbsParams,
         backends: Vec<Box<dyn QpBackend>>,
-    ) -> Result<Self, ConfigError> {
-        let config = search.build("pbs")?;
-        for (field, x) in [("delta", params.delta), ("alpha", params.alpha)] {
-            if !(x.is_finite() && x >= 0.0) {
-                return Err(value_err(
-                    "pbs",
-                    field,
-                    format!("{x} must be finite and >= 0"),
-                ));
-            }
-        }
+    ) -> Result<Self, ParamError> {
+        let config = search.search_config()?;
+        params.check_weights()?;
         if backends.is_empty() {
-            return Err(value_err(
-                "pbs",
+            return Err(ParamError::field(
                 "backend",
                 "at least one backend is needed",
             ));
@@ -197,12 +219,6 @@ impl Pbs {
         }
         None
     }
-}
-
-/// Registry constructor.
-pub(crate) fn build(table: toml::Table) -> Result<Box<dyn Decoder>, ConfigError> {
-    let (search, own) = parse_with_search::<PbsParams>("pbs", table, FIELDS)?;
-    Ok(Box::new(Pbs::new(&search, &own)?))
 }
 
 impl Decoder for Pbs {

@@ -2,11 +2,12 @@
 //! tokens (optionally with temperature, TT's cdf filter, top-k, nucleus), all kept; the plan is
 //! the one with the best return estimate.
 
-use crate::config::{check_discount, none_or, parse, positive, value_err};
+use crate::config::{check_discount, none_or, none_word, positive};
 use crate::decoder::{Candidates, Decoder, SearchConfig};
 use crate::diagnostics::StepDiagnostics;
 use crate::filters::{FilterChain, Temperature, TopP};
-use crate::{ConfigError, DecodeError, PlanRng};
+use crate::params::{ParamError, Params};
+use crate::{DecodeError, PlanRng, Registry};
 use serde::{Deserialize, Serialize};
 
 /// Parameters of the sampling decoder. Defaults: TT's horizon, context and discount; 256
@@ -22,16 +23,16 @@ pub struct SamplingParams {
     /// Temperature of the action logits.
     pub temperature: f64,
     /// TT cdf filter of action tokens (applied after the temperature).
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub cdf: Option<f64>,
     /// Top-k of action tokens.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub top_k: Option<usize>,
     /// Nucleus mass of action tokens.
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub top_p: Option<f64>,
     /// Top-k of observation tokens (1 = greedy).
-    #[serde(deserialize_with = "none_or")]
+    #[serde(deserialize_with = "none_or", serialize_with = "none_word")]
     pub k_obs: Option<usize>,
     /// Context window in transitions.
     pub max_context_transitions: usize,
@@ -63,28 +64,27 @@ pub struct Sampling {
 
 impl Sampling {
     /// The sampling decoder with validated parameters.
-    pub fn new(p: &SamplingParams) -> Result<Self, ConfigError> {
-        const NAME: &str = "sampling";
-        positive(NAME, "horizon", p.horizon)?;
-        positive(NAME, "samples", p.samples)?;
-        positive(NAME, "max_context_transitions", p.max_context_transitions)?;
-        check_discount(NAME, p.discount)?;
+    pub fn new(p: &SamplingParams) -> Result<Self, ParamError> {
+        positive("horizon", p.horizon)?;
+        positive("samples", p.samples)?;
+        positive("max_context_transitions", p.max_context_transitions)?;
+        check_discount(p.discount)?;
         let mut actions = FilterChain::new();
         if p.temperature != 1.0 {
             actions = actions.then(
                 Temperature::new(p.temperature)
-                    .ok_or_else(|| value_err(NAME, "temperature", "must be finite and > 0"))?,
+                    .ok_or_else(|| ParamError::field("temperature", "must be finite and > 0"))?,
             );
         }
-        if let Some(c) = crate::config::cdf(NAME, "cdf", p.cdf)? {
+        if let Some(c) = crate::config::cdf("cdf", p.cdf)? {
             actions = actions.then(c);
         }
-        if let Some(k) = crate::config::top_k(NAME, "top_k", p.top_k)? {
+        if let Some(k) = crate::config::top_k("top_k", p.top_k)? {
             actions = actions.then(k);
         }
         if let Some(q) = p.top_p {
             actions = actions
-                .then(TopP::new(q).ok_or_else(|| value_err(NAME, "top_p", "must be in (0, 1]"))?);
+                .then(TopP::new(q).ok_or_else(|| ParamError::field("top_p", "must be in (0, 1]"))?);
         }
         Ok(Self {
             config: SearchConfig {
@@ -94,18 +94,17 @@ impl Sampling {
                 max_context_transitions: p.max_context_transitions,
                 discount: p.discount,
                 action_filters: actions,
-                observation_filters: FilterChain::tt(
-                    crate::config::top_k(NAME, "k_obs", p.k_obs)?,
-                    None,
-                ),
+                observation_filters: FilterChain::tt(crate::config::top_k("k_obs", p.k_obs)?, None),
             },
         })
     }
 }
 
-/// Registry constructor.
-pub(crate) fn build(table: toml::Table) -> Result<Box<dyn Decoder>, ConfigError> {
-    Ok(Box::new(Sampling::new(&parse("sampling", table)?)?))
+impl Params for SamplingParams {
+    fn resolve(self, _: &Registry) -> Result<Self, ParamError> {
+        Sampling::new(&self)?;
+        Ok(self)
+    }
 }
 
 impl Decoder for Sampling {

@@ -9,6 +9,7 @@ use decoders::{build_decoder, DecodeError, Decoder, Pbs, PlanRng};
 use rand::SeedableRng;
 use std::sync::Arc;
 use tt_model::testing::ClosedFormModel;
+use tt_model::SequenceModel;
 
 fn plan(name: &str, params: &str, seed: u64) -> (decoders::Plan, decoders::PlanDiagnostics) {
     let mut d = build_decoder(name, table(params)).unwrap();
@@ -53,10 +54,29 @@ fn diverse_beam_groups_avoid_each_others_actions() {
     assert!((d.steps[0].returns[kept[1]] - t0_other).abs() < 1e-9);
 }
 
-/// Every registered decoder gives the same plan and diagnostics for the same seed.
+/// Every registered decoder gives the same plan and diagnostics for the same seed, and a plan
+/// that depends on the seed.
+///
+/// All four registered decoders are stochastic: each draws its action tokens from the model's
+/// softmax through the [`PlanRng`] (TT's beam search samples `n_expand` children per beam, it is
+/// not a deterministic top-k search; PBS also samples its prune). A decoder added later that
+/// is deterministic would fail the seed checks and needs an exemption here.
+///
+/// Why the seed checks cannot flake (the seeds are fixed, so each check always passes or always
+/// fails; the probabilities below are those of a correct decoder failing at seeds picked blind):
+/// - With `beam_width = 1`, `n_expand = 1` (`samples = 1`) each decoder keeps its only
+///   candidate, so the plan is one ancestral sample: three actions drawn from `(0.1, 0.2, 0.32,
+///   0.38)` (no cdf filter), with the observation, reward and value tokens greedy functions of
+///   them. Eight seeds give eight identical plans with probability
+///   `(sum_a p_a^8)^3 = 1.6e-10`. With wider beams the decoders converge on the best plan, so
+///   equal plans across seeds would be correct, which is why the plan check uses one beam.
+/// - At the wider settings, the candidates scored at step 0 are 12 (16 for sampling)
+///   independent action draws whose return tells `{0, 1}`, 2 and 3 apart (`common`: actions 0
+///   and 1 have the same reward and value bins at `s0`). Two seeds give the same step-0
+///   returns with probability `(0.3^2 + 0.32^2 + 0.38^2)^12 = 2.1e-6`.
 #[test]
 fn every_decoder_is_reproducible_for_a_fixed_seed() {
-    for name in decoders::decoder_names() {
+    for name in decoders::Registry::with_builtins().decoder_kinds() {
         let params = if name == "sampling" {
             "horizon = 3\nsamples = 16"
         } else {
@@ -69,6 +89,24 @@ fn every_decoder_is_reproducible_for_a_fixed_seed() {
             assert_eq!(a.scores, b.scores, "{name}");
             assert_eq!(a.kept, b.kept, "{name}");
         }
+
+        let (_, d3) = plan(name, params, 43);
+        assert_ne!(
+            d1.steps[0].returns, d3.steps[0].returns,
+            "{name}: seeds 42 and 43 scored the same step-0 candidates"
+        );
+
+        let one = if name == "sampling" {
+            "horizon = 3\nsamples = 1"
+        } else {
+            "horizon = 3\nbeam_width = 1\nn_expand = 1\ncdf_act = \"none\""
+        };
+        let plans: Vec<decoders::Plan> = (0..8).map(|seed| plan(name, one, seed).0).collect();
+        assert!(
+            plans.iter().any(|p| *p != plans[0]),
+            "{name}: seeds 0..8 all gave the plan {:?}",
+            plans[0]
+        );
     }
 }
 
@@ -251,11 +289,20 @@ fn non_finite_logits_are_an_error_naming_the_step() {
     assert!(matches!(err, DecodeError::InvalidPrefix(_)));
 }
 
-/// The sampling decoder keeps every trajectory and plans with the best return among them.
+/// The sampling decoder keeps every trajectory and plans with the best return among them, and
+/// its draws cover the action distribution: without filters the support of the test model's
+/// action softmax is all four actions (`common`: probabilities 0.1, 0.2, 0.32, 0.38; the stop
+/// token is never sampled), so each appears among the first actions of 256 samples. A given
+/// action is missed with probability `(1 - p)^256`; summed over the four actions that is
+/// `0.9^256 + 0.8^256 + 0.68^256 + 0.62^256 = 1.9e-12`.
 #[test]
 fn sampling_keeps_all_and_returns_the_best() {
-    let (p, d) = plan("sampling", "horizon = 2\nsamples = 64", 3);
-    assert!(d.steps.iter().all(|s| s.kept.len() == 64));
+    let mut m = model();
+    let mut d = build_decoder("sampling", table("horizon = 2\nsamples = 256")).unwrap();
+    let (p, d) = d
+        .plan(&mut m, &heads(), &[0], &mut PlanRng::seed_from_u64(3))
+        .unwrap();
+    assert!(d.steps.iter().all(|s| s.kept.len() == 256));
     let last = d.steps.last().unwrap();
     let best = last
         .returns
@@ -263,13 +310,11 @@ fn sampling_keeps_all_and_returns_the_best() {
         .copied()
         .fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(p.value, best);
-    // Without filters every action appears among 64 draws at step 0 (P(miss) < 1e-2 each).
-    let first = &d.steps[0];
-    let mut seen = std::collections::BTreeSet::new();
-    for r in &first.returns {
-        seen.insert((r * 1e6).round() as i64);
-    }
-    assert!(seen.len() >= 2);
+    // The model holds every kept trajectory; token 1 is its first action (prefix `[0]`).
+    assert_eq!(m.rows(), 256);
+    let first_actions: std::collections::BTreeSet<u32> =
+        (0..m.rows()).map(|row| m.history(row)[1]).collect();
+    assert_eq!(first_actions, (0..4).collect());
 }
 
 /// Calibration: PBS divides the reward/value logits by the heads' temperatures for its moments

@@ -1,4 +1,7 @@
-//! The closed loop against TT's `plan.py` worked by hand on the closed-form test model.
+//! The closed loop (context, prefix, plan, first action) on the closed-form test model, against
+//! expectations derived by hand from the rules of TT's `plan.py` (`update_context`,
+//! discretisation, the context crop). The expected tokens are worked out on paper, not taken from
+//! running TT's code.
 
 mod common;
 
@@ -18,8 +21,17 @@ fn discretizer() -> Discretizer {
     .unwrap()
 }
 
+/// Every expected token below was derived by hand from TT's `plan.py` rules applied to the
+/// `discretizer` edges: observations, actions and rewards are binned by the edges (values
+/// outside the range clip to the end bins), the context transition's value is TT's
+/// placeholder (`1e6`, so the top value bin), and only the last `max_context_transitions`
+/// transitions stay in the context. The first action follows from the closed-form model in
+/// `common`: TT's cdf filter leaves actions 2 and 3 at `s0`, whose step-0 returns are 30.0 and
+/// 13.6, so the 4 beams kept from the 32 first candidates all took action 2 unless fewer than
+/// 4 of the 32 draws were action 2 (probability 1.1e-5 at `p = 0.32 / 0.7`). This is a hand
+/// derivation of TT's rules, not a comparison with TT's code.
 #[test]
-fn closed_loop_matches_tt_plan_py() {
+fn closed_loop_context_matches_hand_derived_tt_plan_rules() {
     let decoder = build_decoder(
         "beam",
         table("horizon = 2\nbeam_width = 4\nn_expand = 8\nmax_context_transitions = 2"),
@@ -28,7 +40,7 @@ fn closed_loop_matches_tt_plan_py() {
     let mut m = model();
     let mut p = Planner::new(decoder, &mut m, discretizer(), PlannerConfig::default()).unwrap();
     let mut rng = PlanRng::seed_from_u64(0);
-    // obs 0.5 -> token 0; the hand-computed plan's first action is token 2 -> midpoint 0.5.
+    // obs 0.5 -> token 0; the first action is token 2 (see above) -> midpoint 0.5.
     let (a, diag) = p.act(&[0.5], &mut rng).unwrap();
     assert_eq!(a, vec![0.5]);
     assert_eq!(p.last_prefix(), &[0]);

@@ -1,20 +1,36 @@
-//! The registry: names, defaults (TT's locomotion defaults, the PBS paper's delta and alpha)
-//! and the errors for unknown names, unknown fields and bad values.
+//! The registry: defaults (TT's locomotion defaults, the PBS paper's delta and alpha), the
+//! canonical resolved parameters, user registrations, and the errors for unknown names,
+//! unknown fields and bad values.
 
-use decoders::{build_decoder, build_decoder_from_table, ConfigError};
+use decoders::backends::BackendSpec;
+use decoders::config::TtSearchParams;
+use decoders::{
+    BeamSearch, ConfigError, Extension, ParamError, Params, Registry, RegistryError, WithSearch,
+};
+use portfolio::{Portfolio, PortfolioProblem, QpBackend, SolveError};
+use serde::{Deserialize, Serialize};
 
 fn table(s: &str) -> toml::Table {
     s.parse().unwrap()
 }
 
+fn error(kind: &str, params: &str) -> ParamError {
+    match Registry::with_builtins().resolve(kind, &table(params)) {
+        Err(ConfigError::Param { decoder, error }) => {
+            assert_eq!(decoder, kind);
+            error
+        }
+        other => panic!("{kind} {params:?}: {other:?}"),
+    }
+}
+
 #[test]
-fn names_and_defaults() {
-    assert_eq!(
-        decoders::decoder_names(),
-        vec!["beam", "diverse_beam", "sampling", "pbs"]
-    );
-    for name in ["beam", "diverse_beam", "pbs"] {
-        let d = build_decoder(name, toml::Table::new()).unwrap();
+fn tree_decoders_default_to_tts_search() {
+    // Compared against TT's locomotion defaults (horizon 15, beam 128, n_expand 2, context 5,
+    // discount 0.99, cdf_act 0.6, k_obs 1).
+    let r = Registry::with_builtins();
+    for kind in r.decoder_kinds().into_iter().filter(|k| *k != "sampling") {
+        let d = r.build(kind, &toml::Table::new()).unwrap();
         let c = d.config();
         assert_eq!(
             (
@@ -25,72 +41,207 @@ fn names_and_defaults() {
                 c.discount
             ),
             (15, 128, 2, 5, 0.99),
-            "{name}"
+            "{kind}"
         );
-        assert_eq!(d.name(), name);
-        // TT: cdf_act 0.6 on actions, greedy (k_obs = 1) observations.
+        assert_eq!(d.name(), kind);
         assert_eq!(
             (c.action_filters.len(), c.observation_filters.len()),
             (1, 1)
         );
     }
-    let p = decoders::pbs::PbsParams::default();
-    assert_eq!((p.delta, p.alpha), (1.0, 0.1));
-    let d = build_decoder_from_table(table(
-        "name = \"pbs\"\nalpha = 0.01\ndelta = 0.01\nbackend = \"clarabel\"\nselect = \"max_mean\"",
-    ))
-    .unwrap();
-    assert_eq!(d.name(), "pbs");
+    let pbs = r.resolve("pbs", &toml::Table::new()).unwrap();
+    assert_eq!(
+        (pbs["delta"].as_float(), pbs["alpha"].as_float()),
+        (Some(1.0), Some(0.1))
+    );
 }
 
 #[test]
-fn errors_name_what_and_why() {
-    let e = build_decoder("bem", toml::Table::new()).unwrap_err();
-    assert!(matches!(&e, ConfigError::UnknownDecoder { allowed, .. } if allowed.contains(&"beam")));
-    let e = build_decoder("beam", table("beam_widht = 3"))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("beam_widht") && e.contains("beam_width"), "{e}");
-    let e = build_decoder("pbs", table("alpah = 3"))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("alpah") && e.contains("alpha"), "{e}");
-    let e = build_decoder("pbs", table("backend = \"gurobi\""))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("gurobi"), "{e}");
-    let e = build_decoder("diverse_beam", table("beam_width = 6\ngroups = 4")).unwrap_err();
+fn resolved_params_are_canonical() {
+    // Four spellings of PBS's defaults resolve to one table; another delta does not.
+    let r = Registry::with_builtins();
+    let spellings = [
+        "",
+        "delta = 1",
+        "delta = 1.0",
+        "delta = 1.0\nalpha = 0.1",
+        "backend = \"native\"",
+        "backend = { name = \"native\", max_iterations = \"none\" }",
+    ];
+    let first = r.resolve("pbs", &table(spellings[0])).unwrap();
+    for s in spellings {
+        assert_eq!(r.resolve("pbs", &table(s)).unwrap(), first, "{s:?}");
+    }
+    assert_ne!(r.resolve("pbs", &table("delta = 2")).unwrap(), first);
+    // Every field is present, options as "none", backends with their parameters.
+    assert_eq!(first["k_act"].as_str(), Some("none"));
+    assert_eq!(first["delta"], toml::Value::Float(1.0));
+    let retry = first["retry_backends"].as_array().unwrap();
+    assert_eq!(retry[0]["name"].as_str(), Some("osqp"));
+    assert_eq!(retry[0]["max_iterations"].as_integer(), Some(20_000));
+    // A resolved table resolves to itself, for every kind.
+    for kind in r.decoder_kinds() {
+        let once = r.resolve(kind, &toml::Table::new()).unwrap();
+        assert_eq!(r.resolve(kind, &once).unwrap(), once, "{kind}");
+        r.build(kind, &once).unwrap();
+    }
+}
+
+#[test]
+fn errors_name_the_field_and_why() {
+    let e = Registry::with_builtins()
+        .resolve("bem", &toml::Table::new())
+        .unwrap_err();
     assert!(
-        matches!(
-            e,
-            ConfigError::Value {
-                field: "groups",
-                ..
-            }
-        ),
+        matches!(&e, ConfigError::UnknownDecoder { allowed, .. } if allowed.iter().any(|k| k == "beam")),
         "{e}"
     );
-    let e = build_decoder("beam", table("cdf_act = 1.5")).unwrap_err();
+    let e = error("beam", "beam_widht = 3");
+    assert_eq!(e.field.as_deref(), Some("beam_widht"));
+    assert!(e.reason.contains("beam_width"), "{e}");
+    // An unknown field of PBS lists TT's fields and PBS's own.
+    let e = error("pbs", "alpah = 3");
+    assert_eq!(e.field.as_deref(), Some("alpah"));
     assert!(
-        matches!(
-            e,
-            ConfigError::Value {
-                field: "cdf_act",
-                ..
-            }
-        ),
+        e.reason.contains("alpha") && e.reason.contains("horizon"),
         "{e}"
     );
-    let e = build_decoder("beam", table("k_act = \"nope\""))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("none"), "{e}");
-    let e = build_decoder("sampling", table("n_expand = 2"))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("n_expand") && e.contains("samples"), "{e}");
-    assert!(matches!(
-        build_decoder_from_table(toml::Table::new()),
-        Err(ConfigError::MissingName { .. })
-    ));
+    let e = error("pbs", "backend = \"gurobi\"");
+    assert_eq!(e.field.as_deref(), Some("backend"));
+    assert!(
+        e.reason.contains("gurobi") && e.reason.contains("osqp"),
+        "{e}"
+    );
+    let e = error(
+        "pbs",
+        "retry_backends = [\"osqp\", { name = \"osqp\", eps = -1.0 }]",
+    );
+    assert_eq!(e.field.as_deref(), Some("retry_backends[1].eps"), "{e}");
+    let e = error("pbs", "backend = { name = \"osqp\", epz = 1.0 }");
+    assert_eq!(e.field.as_deref(), Some("backend.epz"), "{e}");
+    let e = error("pbs", "delta = -1");
+    assert_eq!(e.field.as_deref(), Some("delta"));
+    let e = error("pbs", "delta = \"big\"");
+    assert_eq!(e.field.as_deref(), Some("delta"));
+    assert!(e.reason.contains("f64"), "{e}");
+    let e = error("diverse_beam", "beam_width = 6\ngroups = 4");
+    assert_eq!(e.field.as_deref(), Some("groups"));
+    let e = error("beam", "cdf_act = 1.5");
+    assert_eq!(e.field.as_deref(), Some("cdf_act"));
+    let e = error("beam", "k_act = \"nope\"");
+    assert_eq!(e.field.as_deref(), Some("k_act"));
+    assert!(e.reason.contains("none"), "{e}");
+    let e = error("beam", "k_act = -2");
+    assert_eq!(e.field.as_deref(), Some("k_act"));
+    let e = error("sampling", "n_expand = 2");
+    assert_eq!(e.field.as_deref(), Some("n_expand"));
+    assert!(e.reason.contains("samples"), "{e}");
+}
+
+/// A user's decoder: beam search whose parameters add one checked field.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct Wide {
+    extra_width: usize,
+}
+
+impl Extension for Wide {
+    fn resolve(self, search: &TtSearchParams, _: &Registry) -> Result<Self, ParamError> {
+        if self.extra_width > search.beam_width {
+            return Err(ParamError::field("extra_width", "more than beam_width"));
+        }
+        Ok(self)
+    }
+}
+
+/// A user's backend: always fails, with one parameter.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct NopeParams {
+    why: String,
+}
+
+impl Params for NopeParams {}
+
+struct Nope(String);
+
+impl QpBackend for Nope {
+    fn name(&self) -> &'static str {
+        "nope"
+    }
+    fn solve(&self, _: &PortfolioProblem) -> Result<Portfolio, SolveError> {
+        Err(SolveError::Setup {
+            backend: "nope",
+            reason: self.0.clone(),
+        })
+    }
+}
+
+fn user_registry() -> Registry {
+    let mut r = Registry::with_builtins();
+    r.register("wide_beam", |p: &WithSearch<Wide>, _| {
+        Ok(Box::new(BeamSearch::new(&p.search)?))
+    })
+    .unwrap()
+    .register_backend("nope", |p: &NopeParams| Box::new(Nope(p.why.clone())))
+    .unwrap();
+    r
+}
+
+#[test]
+fn users_register_decoders_and_backends() {
+    let r = user_registry();
+    assert!(r.decoder_kinds().contains(&"wide_beam"));
+    assert!(r.backend_names().contains(&"nope"));
+    let t = r
+        .resolve("wide_beam", &table("beam_width = 8\nextra_width = 2"))
+        .unwrap();
+    assert_eq!(t["extra_width"].as_integer(), Some(2));
+    assert_eq!(t["horizon"].as_integer(), Some(15));
+    let e = r
+        .resolve("wide_beam", &table("beam_width = 1\nextra_width = 2"))
+        .unwrap_err();
+    assert!(e.to_string().contains("`extra_width`"), "{e}");
+    // PBS names the user's backend, with its parameters resolved.
+    let t = r
+        .resolve(
+            "pbs",
+            &table("backend = { name = \"nope\", why = \"test\" }"),
+        )
+        .unwrap();
+    assert_eq!(t["backend"]["name"].as_str(), Some("nope"));
+    let b = r.build_backend(&BackendSpec::named("nope")).unwrap();
+    assert_eq!(b.name(), "nope");
+    // Without the registration the name is unknown.
+    let e = Registry::with_builtins()
+        .resolve("pbs", &table("backend = \"nope\""))
+        .unwrap_err();
+    assert!(e.to_string().contains("unknown QP backend \"nope\""), "{e}");
+}
+
+#[test]
+fn a_name_registers_once() {
+    let mut r = user_registry();
+    let e = r
+        .register("beam", |p: &TtSearchParams, _| {
+            Ok(Box::new(BeamSearch::new(p)?))
+        })
+        .unwrap_err();
+    assert!(
+        matches!(&e, RegistryError::Duplicate { what: "decoder", name, .. } if name == "beam"),
+        "{e}"
+    );
+    let e = r
+        .register_backend("nope", |p: &NopeParams| Box::new(Nope(p.why.clone())))
+        .unwrap_err();
+    assert!(
+        matches!(&e, RegistryError::Duplicate { what: "backend", name, .. } if name == "nope"),
+        "{e}"
+    );
+    let e = r
+        .register("my beam", |p: &TtSearchParams, _| {
+            Ok(Box::new(BeamSearch::new(p)?))
+        })
+        .unwrap_err();
+    assert!(matches!(e, RegistryError::BadName { .. }), "{e}");
 }

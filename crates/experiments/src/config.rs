@@ -12,7 +12,7 @@ use crate::location::{line_column, SpanIndex};
 use crate::overrides::env_overrides;
 use crate::schema::RawConfig;
 use crate::sweep::{decoder_variants, parse_sweeps, Sweep, Variant};
-use crate::validate::Validators;
+use crate::validate::{ParamError, Validators};
 
 /// One environment with its model, as validated.
 #[derive(Debug, Clone)]
@@ -127,6 +127,82 @@ impl Locator<'_> {
     }
 }
 
+/// The params of `variant` (of decoder entry `i`) resolved by the registry in each of `envs`:
+/// the variant as written once, and again in every environment that overrides it. An error
+/// points at the value that set the offending field (a sweep value, an `[env.params]` entry,
+/// the entry's own params).
+fn resolve_variant(
+    loc: &Locator,
+    validators: Validators<'_>,
+    i: usize,
+    entry: &DecoderEntry,
+    variant: &Variant,
+    envs: &[EnvEntry],
+) -> Result<Vec<toml::Table>, ConfigError> {
+    let resolve = |env: Option<(usize, &EnvEntry)>, params: &toml::Table| {
+        validators
+            .decoders
+            .resolve(&entry.kind, params)
+            .map_err(|e| resolve_error(loc, i, entry, variant, env, e))
+    };
+    let as_written = resolve(None, &variant.params)?;
+    envs.iter()
+        .enumerate()
+        .map(|(j, env)| {
+            if env.params.contains_key(&entry.name) {
+                resolve(Some((j, env)), &env.resolve(&entry.name, &variant.params))
+            } else {
+                Ok(as_written.clone())
+            }
+        })
+        .collect()
+}
+
+/// A registry error about a variant (in environment `env`, when that environment overrides
+/// the entry), positioned at the config value that set the field.
+fn resolve_error(
+    loc: &Locator,
+    i: usize,
+    entry: &DecoderEntry,
+    variant: &Variant,
+    env: Option<(usize, &EnvEntry)>,
+    e: ParamError,
+) -> ConfigError {
+    let over = env.and_then(|(j, env)| {
+        let field = e.field.as_deref()?;
+        let head = field.split(['.', '[']).next()?;
+        env.params[&entry.name]
+            .contains_key(head)
+            .then(|| format!("env[{j}].params.{}.{field}", entry.name))
+    });
+    let path = match (&over, &e.field) {
+        (Some(p), _) => p.clone(),
+        (None, Some(field)) => variant
+            .source_of(field)
+            .unwrap_or_else(|| format!("decoder[{i}].params.{field}")),
+        (None, None) => format!("decoder[{i}].params"),
+    };
+    let mut which = Vec::new();
+    if !variant.swept.is_empty() {
+        which.push(format!("variant {}", variant.label));
+    }
+    if let Some((_, env)) = env {
+        which.push(format!("in {} / {}", env.id, env.dataset));
+    }
+    let which = if which.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", which.join(", "))
+    };
+    loc.at(
+        &path,
+        format!(
+            "decoder `{}` (kind `{}`){which}: {e}",
+            entry.name, entry.kind
+        ),
+    )
+}
+
 /// Reads and validates `path`.
 pub fn load(path: &Path, validators: Validators<'_>) -> Result<Experiment, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
@@ -177,55 +253,9 @@ pub fn parse(
     }
     let mut variants = Vec::with_capacity(decoders.len());
     for (i, entry) in decoders.iter().enumerate() {
-        let entry_variants = decoder_variants(&loc, entry, &sweeps)?;
-        for variant in &entry_variants {
-            // The variant as written, then once more in every environment that overrides it.
-            let overriding = envs
-                .iter()
-                .enumerate()
-                .filter(|(_, env)| env.params.contains_key(&entry.name));
-            let checks = std::iter::once((None, variant.params.clone())).chain(
-                overriding
-                    .map(|(j, env)| (Some((j, env)), env.resolve(&entry.name, &variant.params))),
-            );
-            for (env, params) in checks {
-                let Err(e) = validators.decoders.validate(&entry.kind, &params) else {
-                    continue;
-                };
-                let over = env.and_then(|(j, env)| {
-                    let field = e.field.as_deref()?;
-                    let head = field.split('.').next()?;
-                    env.params[&entry.name]
-                        .contains_key(head)
-                        .then(|| format!("env[{j}].params.{}.{field}", entry.name))
-                });
-                let path = match (&over, &e.field) {
-                    (Some(p), _) => p.clone(),
-                    (None, Some(field)) => variant
-                        .source_of(field)
-                        .unwrap_or_else(|| format!("decoder[{i}].params.{field}")),
-                    (None, None) => format!("decoder[{i}].params"),
-                };
-                let mut which = Vec::new();
-                if !variant.swept.is_empty() {
-                    which.push(format!("variant {}", variant.label));
-                }
-                if let Some((_, env)) = env {
-                    which.push(format!("in {} / {}", env.id, env.dataset));
-                }
-                let which = if which.is_empty() {
-                    String::new()
-                } else {
-                    format!(" ({})", which.join(", "))
-                };
-                return Err(loc.at(
-                    &path,
-                    format!(
-                        "decoder `{}` (kind `{}`){which}: {e}",
-                        entry.name, entry.kind
-                    ),
-                ));
-            }
+        let mut entry_variants = decoder_variants(&loc, entry, &sweeps)?;
+        for variant in &mut entry_variants {
+            variant.resolved = resolve_variant(&loc, validators, i, entry, variant, &envs)?;
         }
         variants.push(entry_variants);
     }

@@ -157,4 +157,12 @@ pub enum ExperimentError {
     /// A report could not be made from the records.
     #[error("report: {0}")]
     Report(String),
+    /// A results directory's `manifest.json` could not be read.
+    #[error("{path}: {reason}")]
+    Manifest {
+        /// The manifest.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
 }

@@ -13,9 +13,10 @@ use crate::store::sync_dir;
 
 /// Writes `<output>/manifest.json` atomically (temp file + rename), so concurrent shards
 /// sharing an output directory never leave a half-written manifest. `runs` (the whole plan, not
-/// one shard's part) is recorded as `runs: {run_id: {variant, swept}}`, so a report labels a
-/// record by this experiment's variant even when the record was made by another experiment
-/// under another label (run ids ignore labels).
+/// one shard's part) is recorded as `runs: {run_id: {variant, swept, legacy_run_id}}`, so a
+/// report labels a record by this experiment's variant even when the record was made by
+/// another experiment under another label (run ids ignore labels), and a record made under the
+/// run's legacy id ([`crate::plan::legacy_run_id`]) is known as the same run.
 pub fn write_manifest(
     exp: &Experiment,
     runs: &[RunSpec],
@@ -44,7 +45,7 @@ pub fn write_manifest(
         .map(|r| {
             (
                 r.run_id.as_str(),
-                json!({"variant": r.variant, "swept": r.swept}),
+                json!({"variant": r.variant, "swept": r.swept, "legacy_run_id": r.legacy_run_id}),
             )
         })
         .collect();
@@ -70,6 +71,36 @@ pub fn write_manifest(
         &exp.output.join("manifest.json"),
         &serde_json::to_string_pretty(&manifest).unwrap_or_default(),
     )
+}
+
+/// The legacy ids of the runs planned in `<dir>/manifest.json`, each mapped to the run's id
+/// (empty without a manifest, or for one written before legacy ids were recorded).
+pub fn legacy_ids(dir: &Path) -> Result<BTreeMap<String, String>, ExperimentError> {
+    let path = dir.join("manifest.json");
+    if !path.is_file() {
+        return Ok(BTreeMap::new());
+    }
+    let bad = |reason: String| ExperimentError::Manifest {
+        path: path.clone(),
+        reason,
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| bad(e.to_string()))?;
+    let manifest: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    Ok(legacy_map(&manifest))
+}
+
+/// The `legacy_run_id -> run_id` pairs of a parsed manifest's `runs`.
+pub(crate) fn legacy_map(manifest: &serde_json::Value) -> BTreeMap<String, String> {
+    manifest["runs"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter_map(|(id, planned)| {
+            let legacy = planned["legacy_run_id"].as_str()?;
+            (legacy != id).then(|| (legacy.to_string(), id.clone()))
+        })
+        .collect()
 }
 
 /// Writes `text` to `path` atomically and durably: into a uniquely named temporary file in the

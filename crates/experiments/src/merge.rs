@@ -4,8 +4,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::error::{ExperimentError, StoreError};
-use crate::manifest::write_atomic;
-use crate::store::{add, read_all, StoredRecord, RECORDS_DIR};
+use crate::manifest::{legacy_ids, write_atomic};
+use crate::record::EpisodeRecord;
+use crate::store::{add_as, read_all, StoredRecord, RECORDS_DIR};
 
 /// What a merge did.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -19,11 +20,21 @@ pub struct MergeSummary {
 }
 
 /// Merges the records of `inputs` (result directories) into `output`, keeping one record per
-/// run id and failing on conflicting duplicates. Idempotent: merging again adds nothing. The
+/// run id and failing on conflicting duplicates. A record stored under a run's legacy id (one
+/// made before ids hashed resolved params) is the same run as one under its id, as any of the
+/// directories' manifests pairs them. Idempotent: merging again adds nothing. The
 /// first input's `manifest.json` is copied when `output` has none. An input with a manifest
 /// and no `records/` (a shard that held no runs) adds nothing; one with neither is an error.
 pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, ExperimentError> {
-    let mut all: BTreeMap<String, StoredRecord> = read_all(output)?;
+    let mut aliases = legacy_ids(output)?;
+    for dir in inputs {
+        aliases.extend(legacy_ids(dir)?);
+    }
+    let id_of = |r: &EpisodeRecord| aliases.get(&r.run_id).unwrap_or(&r.run_id).clone();
+    let mut all: BTreeMap<String, StoredRecord> = BTreeMap::new();
+    for (_, stored) in read_all(output)? {
+        add_as(&mut all, id_of(&stored.record), stored.record, &stored.file)?;
+    }
     let existing = all.len();
     let mut seen = 0usize;
     for dir in inputs {
@@ -36,7 +47,7 @@ pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, Experime
         }
         for (_, stored) in read_all(dir)? {
             seen += 1;
-            add(&mut all, stored.record, &stored.file)?;
+            add_as(&mut all, id_of(&stored.record), stored.record, &stored.file)?;
         }
     }
     let new: Vec<&StoredRecord> = all

@@ -13,6 +13,9 @@ use crate::config::Experiment;
 pub struct RunSpec {
     /// Stable id: a hash of what determines the episode (see [`run_id`]).
     pub run_id: String,
+    /// The id this run had before ids hashed the resolved params ([`legacy_run_id`]): records
+    /// stored under it count as this run's.
+    pub legacy_run_id: String,
     /// Environment id.
     pub env: String,
     /// Dataset label (table row).
@@ -27,7 +30,8 @@ pub struct RunSpec {
     pub decoder_kind: String,
     /// Variant label (entry name plus swept values).
     pub variant: String,
-    /// Resolved decoder params.
+    /// Decoder params as resolved by the registry: what the record holds, the run id hashes
+    /// and the decoder is built from.
     pub params: toml::Table,
     /// Swept keys and their values in this variant.
     pub swept: BTreeMap<String, toml::Value>,
@@ -40,12 +44,14 @@ pub struct RunSpec {
 /// All runs of `exp`, ordered env, decoder variant, seed.
 pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
     let mut runs = Vec::new();
-    for env in &exp.envs {
+    for (env_index, env) in exp.envs.iter().enumerate() {
         for (entry, variants) in exp.decoders.iter().zip(&exp.variants) {
             for variant in variants {
+                let written = env.resolve(&entry.name, &variant.params);
                 for &seed in &exp.seeds {
                     let mut spec = RunSpec {
                         run_id: String::new(),
+                        legacy_run_id: String::new(),
                         env: env.id.clone(),
                         dataset: env.dataset.clone(),
                         model: env.model.clone(),
@@ -53,12 +59,13 @@ pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
                         decoder: entry.name.clone(),
                         decoder_kind: entry.kind.clone(),
                         variant: variant.label.clone(),
-                        params: env.resolve(&entry.name, &variant.params),
+                        params: variant.resolved[env_index].clone(),
                         swept: variant.swept.clone(),
                         seed,
                         episode_length: exp.episode_length,
                     };
                     spec.run_id = run_id(&spec);
+                    spec.legacy_run_id = legacy_run_id(&spec, &written);
                     runs.push(spec);
                 }
             }
@@ -68,12 +75,26 @@ pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
 }
 
 /// A hex id from env, dataset, model hash, decoder name, kind and resolved params, seed and
-/// episode length, through a canonical text form (sorted keys, exact float digits), so it does
-/// not change with key order, formatting, comments or the model's location on disk. Renaming
-/// a decoder entry gives new ids (entries with equal params stay distinct).
+/// episode length, through a canonical text form (sorted keys, exact float digits). The params
+/// are the registry's resolved table, so spellings of one configuration (`delta = 1`,
+/// `delta = 1.0`, or the default left out) share an id, and key order, formatting, comments or
+/// the model's location on disk do not change it. Renaming a decoder entry gives new ids
+/// (entries with equal params stay distinct).
 pub fn run_id(spec: &RunSpec) -> String {
+    hash_run("v2", spec, &spec.params)
+}
+
+/// The id of `spec` as runs had it before ids hashed resolved params: the same hash over the
+/// params `written` in the config (sweep values and `[env.params]` applied, nothing resolved).
+/// Records made then carry it.
+pub fn legacy_run_id(spec: &RunSpec, written: &toml::Table) -> String {
+    hash_run("v1", spec, written)
+}
+
+fn hash_run(version: &str, spec: &RunSpec, params: &toml::Table) -> String {
     let mut text = String::new();
-    text.push_str("v1\n");
+    text.push_str(version);
+    text.push('\n');
     for (k, v) in [
         ("env", &spec.env),
         ("dataset", &spec.dataset),
@@ -84,7 +105,7 @@ pub fn run_id(spec: &RunSpec) -> String {
         text.push_str(&format!("{k}={v:?}\n"));
     }
     text.push_str("params=");
-    canonical(&toml::Value::Table(spec.params.clone()), &mut text);
+    canonical(&toml::Value::Table(params.clone()), &mut text);
     text.push_str(&format!(
         "\nseed={}\nepisode_length={}\n",
         spec.seed, spec.episode_length

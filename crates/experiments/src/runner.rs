@@ -80,10 +80,7 @@ pub fn run(
         .collect();
 
     let done = read_all(&exp.output)?;
-    let mut pending: Vec<&RunSpec> = mine
-        .iter()
-        .filter(|r| !done.contains_key(&r.run_id))
-        .collect();
+    let mut pending: Vec<&RunSpec> = mine.iter().filter(|r| !is_done(&done, r)).collect();
     // Seed-major: every env x decoder cell gains its next seed before any cell gains two, so an
     // experiment stopped part-way (a session ending, a killed job) leaves balanced cells.
     let seed_rank = |seed: u64| {
@@ -242,11 +239,7 @@ pub fn dry_run(
         .iter()
         .filter(|r| shard.contains(&r.run_id) && selected(datasets, &r.dataset))
     {
-        let status = if done.contains_key(&r.run_id) {
-            "done"
-        } else {
-            "pending"
-        };
+        let status = if is_done(&done, r) { "done" } else { "pending" };
         *counts.entry(status).or_default() += 1;
         let s = crate::shard::shard_of(&r.run_id, shard.count);
         out.push_str(&format!(
@@ -262,6 +255,12 @@ pub fn dry_run(
         exp.output.display()
     ));
     Ok(out)
+}
+
+/// Whether `done` holds a record of `run`, under its id or its legacy id (a record made before
+/// run ids hashed resolved params).
+fn is_done<T>(done: &BTreeMap<String, T>, run: &RunSpec) -> bool {
+    done.contains_key(&run.run_id) || done.contains_key(&run.legacy_run_id)
 }
 
 /// Whether `dataset` is in the selection (an empty selection holds every dataset).

@@ -167,20 +167,40 @@ pub(crate) fn add(
     record: EpisodeRecord,
     file: &Path,
 ) -> Result<(), StoreError> {
-    match by_id.get(&record.run_id) {
+    add_as(by_id, record.run_id.clone(), record, file)
+}
+
+/// Adds `record` as run `id`: its own run id, or the run id its legacy id stands for. Records
+/// of one run under its two ids store the params differently (as written, resolved), which the
+/// id already fixes; they are compared without them.
+pub(crate) fn add_as(
+    by_id: &mut BTreeMap<String, StoredRecord>,
+    id: String,
+    record: EpisodeRecord,
+    file: &Path,
+) -> Result<(), StoreError> {
+    match by_id.get(&id) {
         Some(prev) => {
-            if prev.record.result_part() != record.result_part() {
+            let comparable = |r: &EpisodeRecord| {
+                let mut r = r.result_part();
+                if prev.record.run_id != record.run_id {
+                    r.run_id.clear();
+                    r.params.clear();
+                }
+                r
+            };
+            if comparable(&prev.record) != comparable(&record) {
                 return Err(StoreError::Conflict {
-                    run_id: record.run_id,
+                    run_id: id,
                     first: prev.file.clone(),
                     second: file.to_path_buf(),
                 });
             }
-            tracing::debug!(run_id = %record.run_id, "duplicate record ignored");
+            tracing::debug!(run_id = %id, stored_as = %record.run_id, "duplicate record ignored");
         }
         None => {
             by_id.insert(
-                record.run_id.clone(),
+                id,
                 StoredRecord {
                     record,
                     file: file.to_path_buf(),

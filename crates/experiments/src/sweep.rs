@@ -24,8 +24,12 @@ pub struct Sweep {
 pub struct Variant {
     /// Table label: the entry name, plus `[key=value,...]` when swept.
     pub label: String,
-    /// Fully resolved params.
+    /// The params as written: the entry's with the sweep values applied.
     pub params: toml::Table,
+    /// The params resolved by the decoder registry in each environment (same order as
+    /// [`crate::Experiment::envs`], after its `[env.params]`): what runs record, hash into
+    /// their ids and build their decoder from.
+    pub resolved: Vec<toml::Table>,
     /// The swept keys and the values this variant takes.
     pub swept: BTreeMap<String, toml::Value>,
     sources: BTreeMap<String, String>,
@@ -36,7 +40,11 @@ impl Variant {
     pub fn source_of(&self, field: &str) -> Option<String> {
         self.sources
             .iter()
-            .find(|(key, _)| field == key.as_str() || field.starts_with(&format!("{key}.")))
+            .find(|(key, _)| {
+                field == key.as_str()
+                    || field.starts_with(&format!("{key}."))
+                    || field.starts_with(&format!("{key}["))
+            })
             .map(|(_, src)| src.clone())
     }
 }
@@ -139,6 +147,7 @@ pub(crate) fn decoder_variants(
     let mut variants = vec![Variant {
         label: entry.name.clone(),
         params: entry.params.clone(),
+        resolved: Vec::new(),
         swept: BTreeMap::new(),
         sources: BTreeMap::new(),
     }];

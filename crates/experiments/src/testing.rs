@@ -71,10 +71,10 @@ impl EpisodeRunner for SyntheticRunner {
             let t0 = Instant::now();
             let r = level / 100.0 + 0.01 * gaussian(&mut rng);
             raw += r;
-            let width = if spec.decoder_kind == "pbs" {
-                4.0 + 2.0 * (t as f64 / n as f64) + rng.random_range(0.0..1.0)
-            } else {
-                num(&spec.params, "width", 8.0)
+            let width = match spec.decoder_kind.as_str() {
+                "pbs" => 4.0 + 2.0 * (t as f64 / n as f64) + rng.random_range(0.0..1.0),
+                "sampling" => num(&spec.params, "samples", 8.0),
+                _ => num(&spec.params, "beam_width", 8.0),
             };
             widths.push(width);
             std::thread::sleep(delay);
@@ -116,23 +116,79 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Parameter rules of the synthetic decoder kinds, in the shape the decoders registry will have.
+/// Parameter rules of the synthetic decoder kinds. The keys they share with the real decoders
+/// (`beam_width`, `samples`, `delta`, `alpha`, `backend`) follow the decoders registry's rules,
+/// so a table is accepted here exactly when the registry accepts it (the root package's
+/// `tests/synthetic_validator.rs` compares the two); [`SYNTHETIC_ONLY_KEYS`] are the
+/// workload's own knobs, which no real decoder has.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SyntheticDecoders;
 
+/// The built-in backend names of the decoders' `Registry`.
 const BACKENDS: &[&str] = &["clarabel", "osqp", "native"];
+
+/// Keys of the synthetic workload only: `bonus` (shifts beam's mean return), `delay_ms`
+/// (sleep per step), `fail` (every episode fails).
+pub const SYNTHETIC_ONLY_KEYS: &[&str] = &["bonus", "delay_ms", "fail"];
+
+impl SyntheticDecoders {
+    /// The keys `kind` accepts: real keys of that decoder, then synthetic-only ones.
+    pub fn keys(kind: &str) -> &'static [&'static str] {
+        match kind {
+            "beam" => &["beam_width", "bonus", "delay_ms", "fail"],
+            "pbs" => &[
+                "beam_width",
+                "delta",
+                "alpha",
+                "backend",
+                "delay_ms",
+                "fail",
+            ],
+            _ => &["samples", "delay_ms", "fail"],
+        }
+    }
+}
+
+/// `None` when `v` is a valid value of `key`, else the rule it breaks. The real rules:
+/// `beam_width` and `samples` are integers >= 1 (`usize`, `positive` in the decoders'
+/// config), `delta` and `alpha` finite numbers >= 0 (`non_negative` in the decoders' config;
+/// TOML integers are numbers too), `backend` a built-in backend of the decoders' `Registry`.
+fn broken_rule(key: &str, v: &toml::Value) -> Option<String> {
+    let number = match v {
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    };
+    let (ok, rule) = match key {
+        "beam_width" | "samples" => (
+            matches!(v.as_integer(), Some(w) if w >= 1),
+            "an integer >= 1".to_string(),
+        ),
+        "delta" | "alpha" => (
+            number.is_some_and(|x| x.is_finite() && x >= 0.0),
+            "a finite number >= 0".to_string(),
+        ),
+        "backend" => (
+            matches!(v.as_str(), Some(b) if BACKENDS.contains(&b)),
+            format!("one of {}", BACKENDS.join(", ")),
+        ),
+        "fail" => (v.is_bool(), "a boolean".to_string()),
+        _ => (number.is_some(), "a number".to_string()),
+    };
+    (!ok).then_some(rule)
+}
 
 impl DecoderValidator for SyntheticDecoders {
     fn kinds(&self) -> Vec<String> {
         ["beam", "pbs", "sampling"].map(String::from).to_vec()
     }
 
-    fn validate(&self, kind: &str, params: &toml::Table) -> Result<(), ParamError> {
-        let allowed: &[&str] = match kind {
-            "beam" => &["width", "bonus", "delay_ms", "fail"],
-            "pbs" => &["width", "delta", "alpha", "backend", "delay_ms", "fail"],
-            _ => &["width", "delay_ms", "fail"],
-        };
+    /// Checks the table and resolves it as the registry resolves these keys: `delta` and
+    /// `alpha` are float fields, so an integer reads as the same float; nothing else changes
+    /// (the synthetic kinds fill in no defaults).
+    fn resolve(&self, kind: &str, params: &toml::Table) -> Result<toml::Table, ParamError> {
+        let allowed = Self::keys(kind);
+        let mut resolved = params.clone();
         for (k, v) in params {
             if !allowed.contains(&k.as_str()) {
                 return Err(ParamError::field(
@@ -140,28 +196,14 @@ impl DecoderValidator for SyntheticDecoders {
                     format!("unknown parameter; allowed: {}", allowed.join(", ")),
                 ));
             }
-            let is_num = v.is_float() || v.is_integer();
-            let bad = match k.as_str() {
-                "width" => !matches!(v.as_integer(), Some(w) if w >= 1),
-                "delta" => !(is_num && num(params, k, 0.0) > 0.0),
-                "alpha" => !(is_num && (0.0..=1.0).contains(&num(params, k, -1.0))),
-                "backend" => !matches!(v.as_str(), Some(b) if BACKENDS.contains(&b)),
-                "fail" => !v.is_bool(),
-                _ => !is_num,
-            };
-            if bad {
-                let rule = match k.as_str() {
-                    "width" => "an integer >= 1".to_string(),
-                    "delta" => "a number > 0".to_string(),
-                    "alpha" => "a number in [0, 1]".to_string(),
-                    "backend" => format!("one of {}", BACKENDS.join(", ")),
-                    "fail" => "a boolean".to_string(),
-                    _ => "a number".to_string(),
-                };
+            if let Some(rule) = broken_rule(k, v) {
                 return Err(ParamError::field(k, format!("got {v}, expected {rule}")));
             }
+            if let ("delta" | "alpha", toml::Value::Integer(i)) = (k.as_str(), v) {
+                resolved.insert(k.clone(), toml::Value::Float(*i as f64));
+            }
         }
-        Ok(())
+        Ok(resolved)
     }
 }
 

@@ -24,26 +24,17 @@ impl ParamError {
     }
 }
 
-impl ParamError {
-    /// From a serde message (`unknown field `widht`, expected one of ...`, `missing field `x``),
-    /// naming the field when the message does, so the error points at it in the file.
-    pub fn from_message(message: impl Into<String>) -> Self {
-        let message = message.into();
-        let field = message.find("field `").and_then(|i| {
-            let rest = &message[i + "field `".len()..];
-            rest.find('`').map(|j| rest[..j].to_string())
-        });
-        ParamError { field, message }
-    }
-}
-
-/// Knows the decoder kinds and validates their parameter tables (unknown fields, types,
-/// ranges, QP backend names); implemented over the decoders crate's registry.
+/// The decoder registry as this crate sees it: the decoder kinds, and the resolution of a
+/// kind's parameter table (unknown fields, types, ranges, QP backend names) into its canonical
+/// form: defaults filled in, numbers typed, so that one configuration has one table however it
+/// is spelt. The resolved table is what runs record, hash into their ids and build from.
+/// Implemented over the decoders crate's `Registry` by the `pbs` package.
 pub trait DecoderValidator: Sync {
     /// Every accepted `kind`, listed in errors as the allowed values.
     fn kinds(&self) -> Vec<String>;
-    /// Checks one fully resolved params table (after sweep values are applied).
-    fn validate(&self, kind: &str, params: &toml::Table) -> Result<(), ParamError>;
+    /// Resolves one params table as written (after sweep values and environment overrides
+    /// are applied); `Err` names the field and why.
+    fn resolve(&self, kind: &str, params: &toml::Table) -> Result<toml::Table, ParamError>;
 }
 
 /// What a config loader learns about a model; its hash goes into run ids and records.
@@ -69,16 +60,4 @@ pub struct Validators<'a> {
     pub decoders: &'a dyn DecoderValidator,
     /// Environments and models.
     pub models: &'a dyn EnvModelChecker,
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn field_is_taken_from_serde_messages() {
-        let e = ParamError::from_message("unknown field `widht`, expected one of `width`, `delta`");
-        assert_eq!(e.field.as_deref(), Some("widht"));
-        assert_eq!(ParamError::from_message("bad table").field, None);
-    }
 }

@@ -115,27 +115,31 @@ fn unknown_backend_is_reported_at_the_value() {
 
 #[test]
 fn unknown_param() {
-    let (msg, line, col) = error_of("width = 4\ndelta", "widht = 4\ndelta");
+    let (msg, line, col) = error_of("beam_width = 4\ndelta", "beam_widht = 4\ndelta");
     assert!(
-        msg.contains("`widht`") && msg.contains("unknown parameter"),
+        msg.contains("`beam_widht`") && msg.contains("unknown parameter"),
         "{msg}"
     );
     assert_eq!(
         (line, col),
-        pos("width = 4\ndelta", "widht = 4\ndelta", "4\ndelta")
+        pos("beam_width = 4\ndelta", "beam_widht = 4\ndelta", "4\ndelta")
     );
 }
 
 #[test]
 fn bad_sweep_value_points_into_the_sweep() {
-    let (msg, line, col) = error_of("pbs.alpha = [0.25, 0.75]", "pbs.alpha = [0.25, 1.5]");
+    let (msg, line, col) = error_of("pbs.alpha = [0.25, 0.75]", "pbs.alpha = [0.25, -1.5]");
     assert!(
-        msg.contains("`alpha`") && msg.contains("[0, 1]") && msg.contains("variant"),
+        msg.contains("`alpha`") && msg.contains(">= 0") && msg.contains("variant"),
         "{msg}"
     );
     assert_eq!(
         (line, col),
-        pos("pbs.alpha = [0.25, 0.75]", "pbs.alpha = [0.25, 1.5]", "1.5")
+        pos(
+            "pbs.alpha = [0.25, 0.75]",
+            "pbs.alpha = [0.25, -1.5]",
+            "-1.5"
+        )
     );
 }
 
@@ -214,11 +218,11 @@ const HOP: &str = "model = \"models/hop\"\n";
 
 #[test]
 fn env_params_must_name_a_decoder() {
-    let to = "model = \"models/hop\"\nparams = { bean = { width = 2 } }\n";
+    let to = "model = \"models/hop\"\nparams = { bean = { beam_width = 2 } }\n";
     let (msg, line, col) = error_of(HOP, to);
     assert!(msg.contains("`bean` is not a decoder entry name"), "{msg}");
     assert!(msg.contains("allowed: beam, pbs"), "{msg}");
-    assert_eq!((line, col), pos(HOP, to, "{ width = 2 }"));
+    assert_eq!((line, col), pos(HOP, to, "{ beam_width = 2 }"));
 }
 
 #[test]
@@ -242,7 +246,7 @@ fn env_params_may_not_set_a_swept_key() {
 
 #[test]
 fn invalid_env_param_is_reported_at_the_env_table_with_the_env_named() {
-    let to = "model = \"models/hop\"\nparams = { beam = { width = 0 } }\n";
+    let to = "model = \"models/hop\"\nparams = { beam = { beam_width = 0 } }\n";
     let (msg, line, col) = error_of(HOP, to);
     assert!(msg.contains("in Hopper-v5 / hopper-medium"), "{msg}");
     assert!(msg.contains("expected an integer >= 1"), "{msg}");

@@ -1,6 +1,7 @@
 //! docs/config-reference.md against the schema: its full example parses with the real schema,
-//! and its key table lists exactly the keys the schema accepts (`SCHEMA_KEYS`, which the
-//! example and `deny_unknown_fields` tie to the serde structs).
+//! and its key table lists exactly the keys the schema accepts (`SCHEMA_KEYS`). `SCHEMA_KEYS`
+//! is tied to the serde structs by the real loader: a config setting exactly those keys is
+//! accepted, and the same config with any one of them misspelt is rejected.
 
 mod common;
 
@@ -20,8 +21,8 @@ impl DecoderValidator for AnyParams {
             .map(String::from)
             .to_vec()
     }
-    fn validate(&self, _: &str, _: &toml::Table) -> Result<(), ParamError> {
-        Ok(())
+    fn resolve(&self, _: &str, params: &toml::Table) -> Result<toml::Table, ParamError> {
+        Ok(params.clone())
     }
 }
 
@@ -77,21 +78,144 @@ fn key_table_lists_exactly_the_schema_keys() {
     assert_eq!(table, schema);
 }
 
+/// A config that sets every schema key once, each to a value other than its default, for the
+/// real loader and the synthetic workload's validators (`experiments::testing`).
+const EVERY_KEY: &str = r#"name = "every-key"
+output = "out"
+threads = 3
+episode_length = 7
+seeds = { start = 5, count = 3 }
+
+[[env]]
+id = "Hopper-v5"
+dataset = "hopper-medium"
+model = "models/hop"
+params = { beam = { beam_width = 8 } }
+
+[[decoder]]
+name = "beam"
+kind = "beam"
+params = { beam_width = 4 }
+
+[[decoder]]
+name = "pbs"
+kind = "pbs"
+params = { beam_width = 4, delta = 1.0, alpha = 0.5, backend = "native" }
+
+[sweep]
+pbs.delta = [0.5, 2.0]
+
+[report]
+baseline = "pbs"
+bootstrap_samples = 500
+confidence = 0.9
+seed = 11
+"#;
+
+/// Tables whose keys belong to something else (decoder parameters, sweep addresses).
+const OPEN: &[&str] = &["env.params", "decoder.params", "sweep"];
+
+/// The dotted key paths of `table` (an array of tables contributes its entries' keys under
+/// its own name), not descending into the [`OPEN`] tables.
+fn key_paths(table: &toml::Table, prefix: &str, out: &mut BTreeSet<String>) {
+    for (k, v) in table {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        if !OPEN.contains(&path.as_str()) {
+            match v {
+                toml::Value::Table(t) => key_paths(t, &path, out),
+                toml::Value::Array(a) => a
+                    .iter()
+                    .filter_map(|e| e.as_table())
+                    .for_each(|t| key_paths(t, &path, out)),
+                _ => {}
+            }
+        }
+        out.insert(path);
+    }
+}
+
+/// Renames the key at dotted `path` (in every entry of an array of tables) to `to`.
+fn rename(table: &mut toml::Table, path: &str, to: &str) {
+    match path.split_once('.') {
+        None => {
+            let v = table.remove(path).expect("key present");
+            table.insert(to.to_string(), v);
+        }
+        Some((head, rest)) => match table.get_mut(head).expect("key present") {
+            toml::Value::Table(t) => rename(t, rest, to),
+            toml::Value::Array(a) => a
+                .iter_mut()
+                .filter_map(|e| e.as_table_mut())
+                .for_each(|t| rename(t, rest, to)),
+            other => panic!("{head} is not a table: {other}"),
+        },
+    }
+}
+
+fn load(text: &str) -> Result<experiments::Experiment, experiments::ConfigError> {
+    let dir = common::scratch("everykey");
+    experiments::load(
+        &common::setup(&dir, text),
+        experiments::testing::validators(),
+    )
+}
+
 #[test]
 fn schema_keys_are_accepted_by_the_parser() {
-    // Every top-level and nested schema key appears in the example (or, for the seed range,
-    // is its form), so deny_unknown_fields would have rejected a misspelt one.
-    let example = full_example();
+    // Compared against the schema's own key list: the config sets exactly `SCHEMA_KEYS`.
+    let table: toml::Table = EVERY_KEY.parse().unwrap();
+    let mut paths = BTreeSet::new();
+    key_paths(&table, "", &mut paths);
+    let schema: BTreeSet<String> = experiments::SCHEMA_KEYS
+        .iter()
+        .map(|k| k.to_string())
+        .collect();
+    assert_eq!(paths, schema, "EVERY_KEY sets exactly the schema keys");
+
+    // The real loader accepts it and every key took effect.
+    let exp = load(EVERY_KEY).unwrap();
+    assert_eq!(
+        (exp.name.as_str(), exp.threads, exp.episode_length),
+        ("every-key", 3, 7)
+    );
+    assert!(exp.output.ends_with("out"));
+    assert_eq!(exp.seeds, vec![5, 6, 7]);
+    let env = &exp.envs[0];
+    assert_eq!(
+        (env.id.as_str(), env.dataset.as_str()),
+        ("Hopper-v5", "hopper-medium")
+    );
+    assert!(env.model.ends_with("models/hop"));
+    assert_eq!(env.params["beam"]["beam_width"].as_integer(), Some(8));
+    let kinds: Vec<(&str, &str)> = exp
+        .decoders
+        .iter()
+        .map(|d| (d.name.as_str(), d.kind.as_str()))
+        .collect();
+    assert_eq!(kinds, [("beam", "beam"), ("pbs", "pbs")]);
+    assert_eq!(exp.decoders[1].params["backend"].as_str(), Some("native"));
+    assert_eq!(exp.variants[1].len(), 2, "the sweep's two deltas");
+    let r = &exp.report;
+    assert_eq!(r.baseline.as_deref(), Some("pbs"));
+    assert_eq!((r.bootstrap_samples, r.confidence, r.seed), (500, 0.9, 11));
+
+    // Each key misspelt (last letter dropped) is rejected, naming the misspelling.
     for key in experiments::SCHEMA_KEYS {
         let leaf = key.rsplit('.').next().unwrap();
-        assert!(
-            example.contains(&format!("{leaf} ="))
-                || example.contains(&format!("[{key}]"))
-                || example.contains(&format!("[[{key}]]"))
-                || example.contains(&format!("{leaf} = {{"))
-                || example.contains(&format!("{{ {leaf} ="))
-                || example.contains(&format!(", {leaf} =")),
-            "{key} not in the full example"
-        );
+        let typo = &leaf[..leaf.len() - 1];
+        let mut bad = table.clone();
+        rename(&mut bad, key, typo);
+        let text = toml::to_string(&bad).unwrap();
+        match load(&text) {
+            Ok(_) => panic!("{key} misspelt as {typo:?} was accepted:\n{text}"),
+            Err(e) => assert!(
+                e.to_string().contains(&format!("`{typo}`")),
+                "{key} misspelt as {typo:?}: {e}"
+            ),
+        }
     }
 }

@@ -45,8 +45,8 @@ fn run_ids_ignore_formatting_but_not_content() {
     let base: BTreeSet<String> = runs_of(BASE).into_iter().map(|r| r.run_id).collect();
     // Reordered keys, comments and an inline table instead of a section: same runs.
     let reformatted = BASE
-        .replace("[decoder.params]\nwidth = 4\ndelta = 1.0\nalpha = 0.5\nbackend = \"clarabel\"",
-                 "# PBS with Clarabel\nparams = { backend = \"clarabel\", alpha = 0.5, delta = 1.0, width = 4 }")
+        .replace("[decoder.params]\nbeam_width = 4\ndelta = 1.0\nalpha = 0.5\nbackend = \"clarabel\"",
+                 "# PBS with Clarabel\nparams = { backend = \"clarabel\", alpha = 0.5, delta = 1.0, beam_width = 4 }")
         .replace("threads = 2", "threads = 1");
     assert!(
         reformatted.contains("# PBS with Clarabel") && !reformatted.contains("[decoder.params]")
@@ -65,7 +65,7 @@ fn run_ids_ignore_formatting_but_not_content() {
     assert!(base.is_disjoint(&longer));
     // Changing the beam width changes only beam runs (6 of them).
     let wider: BTreeSet<String> =
-        runs_of(&BASE.replace("params = { width = 4 }", "params = { width = 5 }"))
+        runs_of(&BASE.replace("params = { beam_width = 4 }", "params = { beam_width = 5 }"))
             .into_iter()
             .map(|r| r.run_id)
             .collect();
@@ -101,11 +101,11 @@ proptest::proptest! {
     /// label and run id distinct, and every variant carries exactly its grid point.
     #[test]
     fn any_grid_expands_to_its_product(sizes in proptest::collection::vec(1usize..4, 1..4), shards in 1u64..6) {
-        let keys = ["delta", "alpha", "width"];
+        let keys = ["delta", "alpha", "beam_width"];
         let mut sweep = String::from("[sweep]\n");
         for (k, n) in keys.iter().zip(&sizes) {
             let values: Vec<String> = (0..*n)
-                .map(|i| if *k == "width" { format!("{}", i + 1) } else { format!("{}", 0.1 * (i + 1) as f64) })
+                .map(|i| if *k == "beam_width" { format!("{}", i + 1) } else { format!("{}", 0.1 * (i + 1) as f64) })
                 .collect();
             sweep.push_str(&format!("pbs.{k} = [{}]\n", values.join(", ")));
         }
@@ -133,12 +133,12 @@ proptest::proptest! {
 fn env_params_override_one_decoder_in_one_env_only() {
     let text = BASE.replace(
         "model = \"models/hop\"\n",
-        "model = \"models/hop\"\nparams = { beam = { width = 16, bonus = 2.0 } }\n",
+        "model = \"models/hop\"\nparams = { beam = { beam_width = 16, bonus = 2.0 } }\n",
     );
     let runs = runs_of(&text);
     assert_eq!(runs.len(), 2 * (1 + 6) * 3, "overrides add no runs");
     for r in &runs {
-        let width = r.params["width"].as_integer();
+        let width = r.params["beam_width"].as_integer();
         match (r.env.as_str(), r.decoder.as_str()) {
             ("Hopper-v5", "beam") => {
                 assert_eq!(width, Some(16));

@@ -133,8 +133,8 @@ fn a_damaged_complete_line_is_an_error_not_a_guess() {
 fn failed_episodes_are_reported_and_not_stored() {
     let dir = scratch("fail");
     let text = BASE.replace(
-        "params = { width = 4 }",
-        "params = { width = 4, fail = true }",
+        "params = { beam_width = 4 }",
+        "params = { beam_width = 4, fail = true }",
     );
     let exp = experiments::load(&setup(&dir, &text), validators()).unwrap();
     let err = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap_err();
@@ -153,8 +153,8 @@ fn sigkill_mid_run_then_restart_loses_and_duplicates_nothing() {
     // 42 episodes x 20 steps x 2 ms: about 1 s of work on 2 threads.
     let text = BASE
         .replace(
-            "params = { width = 4 }",
-            "params = { width = 4, delay_ms = 2 }",
+            "params = { beam_width = 4 }",
+            "params = { beam_width = 4, delay_ms = 2 }",
         )
         .replace(
             "backend = \"clarabel\"",

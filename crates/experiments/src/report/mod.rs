@@ -107,12 +107,17 @@ pub struct ResultSet {
 
 impl ResultSet {
     /// Arranges `records`; `manifest` (if any) gives the config's order of rows and columns,
-    /// anything else is sorted by name. A record whose run id is in the manifest's plan takes
-    /// that plan's variant label and swept values, whatever experiment wrote it.
+    /// anything else is sorted by name. A record whose run id (or legacy id, for a record made
+    /// before ids hashed resolved params) is in the manifest's plan takes that plan's variant
+    /// label and swept values, whatever experiment wrote it.
     pub fn new(mut records: Vec<EpisodeRecord>, manifest: Option<&serde_json::Value>) -> Self {
-        if let Some(runs) = manifest.and_then(|m| m["runs"].as_object()) {
-            for r in &mut records {
-                relabel(r, runs.get(&r.run_id));
+        if let Some(m) = manifest {
+            let legacy = crate::manifest::legacy_map(m);
+            if let Some(runs) = m["runs"].as_object() {
+                for r in &mut records {
+                    let id = legacy.get(&r.run_id).unwrap_or(&r.run_id);
+                    relabel(r, runs.get(id));
+                }
             }
         }
         let mut datasets: Vec<String> = Vec::new();

@@ -23,13 +23,13 @@ model = "models/hop"
 [[decoder]]
 name = "beam"
 kind = "beam"
-params = { width = 4 }
+params = { beam_width = 4 }
 
 [[decoder]]
 name = "pbs"
 kind = "pbs"
 [decoder.params]
-width = 4
+beam_width = 4
 delta = 1.0
 alpha = 0.5
 backend = "clarabel"
