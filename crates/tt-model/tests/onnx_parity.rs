@@ -213,14 +213,17 @@ fn the_prefix_tree_computes_each_shared_prefix_once() {
         shared.decode_rows
     );
     assert_eq!(tree.extend_runs, 0, "format 2 has no extend graph");
-    // With the extend graph the tree's unbranched stretches run as multi-token passes: fewer
-    // runtime calls for the same rows.
+    // With the extend graph the tree runs as multi-token passes over stretches of levels:
+    // fewer runtime calls, at most the shared prefix's rows (a stretch computes at most one row
+    // per window and position), at least the tree's nodes (each at least once).
     let extended = run(small_model(), RefillStrategy::PrefixTree);
     assert!(extended.extend_runs > 0);
-    assert_eq!(
-        extended.decode_rows + extended.extend_tokens,
+    let rows = extended.decode_rows + extended.extend_tokens;
+    assert!(
+        (tree.decode_rows..=shared.decode_rows).contains(&rows),
+        "{rows} rows, tree {}, shared prefix {}",
         tree.decode_rows,
-        "the same tree nodes"
+        shared.decode_rows
     );
     assert!(extended.decode_runs + extended.extend_runs < tree.decode_runs);
 }

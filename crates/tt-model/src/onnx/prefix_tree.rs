@@ -3,6 +3,7 @@
 
 use crate::Token;
 use std::collections::HashMap;
+use std::ops::Range;
 
 /// One depth of the tree: the nodes whose prefixes end at this position.
 #[derive(Debug, Clone, PartialEq)]
@@ -85,53 +86,99 @@ impl PrefixTree {
         self.levels.iter().map(|l| l.parents.len()).sum()
     }
 
-    /// The levels cut into stretches that one pass can compute: a stretch starts at a level
-    /// (which may branch from the one above) and, with `multi_token`, takes in every following
-    /// level that continues its nodes in place. Without `multi_token` every level is its own
-    /// stretch (one cached step each).
-    pub fn segments(&self, multi_token: bool) -> Vec<std::ops::Range<usize>> {
-        let mut out: Vec<std::ops::Range<usize>> = Vec::new();
-        for (i, level) in self.levels.iter().enumerate() {
-            match out.last_mut() {
-                Some(last)
-                    if multi_token
-                        && level.continues_in_place(self.levels[i - 1].parents.len()) =>
-                {
-                    last.end = i + 1
+    /// Cost, in cached row-steps, of computing the tree one level at a time (one cached step
+    /// per level and node: the path without the extend graph).
+    pub fn stepwise_cost(&self) -> f64 {
+        self.nodes() as f64
+    }
+
+    /// The tree cut into stretches for multi-token passes, chosen to minimise `costs` (a
+    /// function of the tree only, so the same windows always run the same passes), and that
+    /// minimum. A stretch `a..b` computes the nodes of level `b - 1` in one pass of `b - a`
+    /// tokens each, from their ancestors at level `a - 1` (the root for `a = 0`), whose cache
+    /// rows are copied first unless every level of the stretch continues its nodes in place.
+    /// Shared prefixes inside a stretch are computed once per node of its last level: longer
+    /// stretches trade repeated rows for fewer runtime calls and copies.
+    pub fn stretches(&self, costs: &StretchCosts) -> (Vec<Range<usize>>, f64) {
+        let n = self.levels.len();
+        let nodes = |i: usize| self.levels[i].parents.len();
+        // in_place[i]: level i continues the nodes of the level above in place.
+        let mut broken = vec![0usize; n + 1];
+        for i in 0..n {
+            let above = if i == 0 { 1 } else { nodes(i - 1) };
+            let moved = !self.levels[i].continues_in_place(above);
+            broken[i + 1] = broken[i] + usize::from(moved);
+        }
+        let cost = |a: usize, b: usize| -> f64 {
+            let rows = nodes(b - 1) as f64;
+            let t = (b - a) as f64;
+            let compute = if b - a == 1 {
+                rows * costs.step
+            } else {
+                rows * t * costs.token
+            };
+            let copy = if broken[b] - broken[a] > 0 {
+                rows * (self.shared + a) as f64 * costs.copy
+            } else {
+                0.0
+            };
+            compute + copy + costs.call
+        };
+        let mut best = vec![f64::INFINITY; n + 1];
+        let mut from = vec![0usize; n + 1];
+        best[0] = 0.0;
+        for b in 1..=n {
+            for a in 0..b {
+                let c = best[a] + cost(a, b);
+                if c < best[b] {
+                    best[b] = c;
+                    from[b] = a;
                 }
-                _ => out.push(i..i + 1),
             }
         }
-        out
+        let mut cuts = Vec::new();
+        let mut b = n;
+        while b > 0 {
+            cuts.push(from[b]..b);
+            b = from[b];
+        }
+        cuts.reverse();
+        (cuts, best[n])
     }
 
-    /// What computing the tree costs, in cached row-steps: a node computed by a single-level
-    /// step counts 1, a node inside a multi-token pass `extend_token`.
-    pub fn cached_cost(&self, multi_token: bool, extend_token: f64) -> f64 {
-        self.segments(multi_token)
-            .into_iter()
-            .map(|seg| {
-                let nodes: usize = self.levels[seg.clone()]
-                    .iter()
-                    .map(|l| l.parents.len())
-                    .sum();
-                if seg.len() > 1 {
-                    extend_token * nodes as f64
-                } else {
-                    nodes as f64
-                }
-            })
-            .sum()
+    /// For the stretch `segment`: the ancestor of each node of its last level at the level
+    /// above it (an index into that level's nodes; 0, the root, above level 0), and the tokens
+    /// each such node appends from there, one row per node.
+    pub fn stretch_rows(&self, segment: Range<usize>) -> (Vec<usize>, Vec<Vec<Token>>) {
+        let last = segment.end - 1;
+        let count = self.levels[last].parents.len();
+        let mut ancestors: Vec<usize> = (0..count).collect();
+        let mut rows: Vec<Vec<Token>> = vec![Vec::with_capacity(segment.len()); count];
+        for level in self.levels[segment].iter().rev() {
+            for (row, node) in rows.iter_mut().zip(ancestors.iter_mut()) {
+                row.push(level.tokens[*node]);
+                *node = level.parents[*node];
+            }
+        }
+        for row in &mut rows {
+            row.reverse();
+        }
+        (ancestors, rows)
     }
+}
 
-    /// The tokens each node of a stretch's levels appends, one row per node (nodes continue in
-    /// place within a stretch, so node `j` of every level is one path).
-    pub fn segment_tokens(&self, segment: std::ops::Range<usize>) -> Vec<Vec<Token>> {
-        let levels = &self.levels[segment];
-        (0..levels[0].tokens.len())
-            .map(|j| levels.iter().map(|l| l.tokens[j]).collect())
-            .collect()
-    }
+/// What the passes of a re-fill cost, in forward-pass row-tokens: fixed figures (measured once,
+/// `docs/model-performance.md`), never timings, so the plan depends on the windows only.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StretchCosts {
+    /// A row of a one-token cached step.
+    pub step: f64,
+    /// A row-token of a multi-token cached pass.
+    pub token: f64,
+    /// One runtime call, whatever its size.
+    pub call: f64,
+    /// Copying one position of one cache row (every layer's keys and values).
+    pub copy: f64,
 }
 
 #[cfg(test)]
@@ -168,30 +215,58 @@ mod tests {
         }
     }
 
+    /// Costs where only calls count: the fewest passes win.
+    const CALLS: StretchCosts = StretchCosts {
+        step: 0.0,
+        token: 0.0,
+        call: 1.0,
+        copy: 0.0,
+    };
+    /// Costs where only rows count: one level per pass, each node once.
+    const ROWS: StretchCosts = StretchCosts {
+        step: 1.0,
+        token: 1.0,
+        call: 0.0,
+        copy: 0.0,
+    };
+
     #[test]
-    fn unbranched_levels_join_one_segment() {
-        // Written out by hand: a b | c d e / a b | f d e: the tree branches at position 2 only,
-        // so positions 2..5 are one stretch (c d e and f d e as two rows) with multi-token
-        // passes, and three one-level stretches without.
-        let w: [&[Token]; 2] = [&[0, 1, 2, 3, 4], &[0, 1, 5, 3, 4]];
-        let tree = PrefixTree::new(&w);
-        assert_eq!(tree.segments(true), vec![0..3]);
-        assert_eq!(tree.segments(false), vec![0..1, 1..2, 2..3]);
-        assert_eq!(
-            tree.segment_tokens(0..3),
-            vec![vec![2, 3, 4], vec![5, 3, 4]]
-        );
-        // A second branch at position 3 of the second path starts a new stretch there.
+    fn stretches_trade_rows_for_calls() {
+        // Written out by hand: a b | c d e / a b | f d e / a b | f g e.
         let w: [&[Token]; 3] = [&[0, 1, 2, 3, 4], &[0, 1, 5, 3, 4], &[0, 1, 5, 6, 4]];
         let tree = PrefixTree::new(&w);
-        assert_eq!(tree.segments(true), vec![0..1, 1..3]);
-        assert_eq!(
-            tree.segment_tokens(1..3),
-            vec![vec![3, 4], vec![3, 4], vec![6, 4]]
-        );
-        // Costs: 2 nodes in a one-level step, then 3 + 3 nodes in a two-level pass.
-        assert_eq!(tree.cached_cost(true, 0.5), 2.0 + 0.5 * 6.0);
-        assert_eq!(tree.cached_cost(false, 0.5), 8.0);
+        // Only calls count: one pass of three tokens for the three leaves.
+        let (cuts, cost) = tree.stretches(&CALLS);
+        assert_eq!((cuts.clone(), cost), (vec![0..3], 1.0));
+        let (ancestors, rows) = tree.stretch_rows(0..3);
+        assert_eq!(ancestors, vec![0, 0, 0]);
+        assert_eq!(rows, vec![vec![2, 3, 4], vec![5, 3, 4], vec![5, 6, 4]]);
+        // Only rows count: every node once (2 + 3 + 3 = 8 rows).
+        let (_, cost) = tree.stretches(&ROWS);
+        assert_eq!(cost, 8.0);
+        assert_eq!(tree.stepwise_cost(), 8.0);
+        // A stretch below a branch: the nodes of level 2 from their ancestors at level 0.
+        let (ancestors, rows) = tree.stretch_rows(1..3);
+        assert_eq!(ancestors, vec![0, 1, 1]);
+        assert_eq!(rows, vec![vec![3, 4], vec![3, 4], vec![6, 4]]);
+    }
+
+    #[test]
+    fn copies_are_charged_only_where_rows_move() {
+        // Two paths that branch at the first level below the root and never again: one pass
+        // over both (rows copied once from the root) beats any cut, under every cost.
+        let w: [&[Token]; 2] = [&[0, 1, 2, 3, 4], &[0, 1, 5, 3, 4]];
+        let tree = PrefixTree::new(&w);
+        let costs = StretchCosts {
+            step: 2.5,
+            token: 1.0,
+            call: 4.0,
+            copy: 0.5,
+        };
+        let (cuts, cost) = tree.stretches(&costs);
+        assert_eq!(cuts, vec![0..3]);
+        // 2 rows x 3 tokens + one call + 2 rows x 2 positions copied.
+        assert_eq!(cost, 6.0 + 4.0 + 2.0);
     }
 
     #[test]

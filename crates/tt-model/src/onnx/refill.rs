@@ -2,7 +2,7 @@
 //! recomputed, exactly, with as little work as their shared structure allows.
 
 use super::kv::{KvCache, KvDims};
-use super::prefix_tree::{Level, PrefixTree};
+use super::prefix_tree::{Level, PrefixTree, StretchCosts};
 use super::run;
 use crate::{ModelError, ModelTimings, Token};
 use ndarray::{Array2, Axis};
@@ -114,10 +114,20 @@ fn tree_is_cheaper(ratio: f64, w: usize, t: usize, p: usize, nodes: f64) -> bool
     (p as f64 + ratio * nodes) < (w * t) as f64
 }
 
-/// Cost of one row-token of a multi-token cached pass, in cached row-steps: the pass reads the
-/// cache once for all its tokens and multiplies them as one matrix. A fixed figure (see
-/// `docs/model-performance.md`), so that the path depends on the windows only.
-pub(crate) const EXTEND_TOKEN_IN_STEPS: f64 = 0.5;
+/// What a re-fill's cached passes cost with the extend graph, in forward row-tokens, apart
+/// from a cached row-step (the strategy's `decode_cost`): a multi-token row-token about as much
+/// as a forward row-token (it reads the cache once for all its tokens and multiplies them as one
+/// matrix), a runtime call as much as a few dozen row-tokens, a copied cache position a
+/// hundredth. Fixed figures (`docs/model-performance.md`), so that the path depends on the
+/// windows only.
+fn stretch_costs(decode_cost: f64) -> StretchCosts {
+    StretchCosts {
+        step: decode_cost,
+        token: 1.1,
+        call: 32.0,
+        copy: 0.01,
+    }
+}
 
 /// The path a re-fill of `w` windows of `t` tokens, sharing a `p`-token prefix and with
 /// prefix-tree nodes below it that cost `nodes` cached row-steps, takes under `strategy`.
@@ -174,11 +184,28 @@ pub(crate) fn refill(
     let t = windows[0].len();
     let tree = PrefixTree::new(windows);
     let p = tree.shared;
-    let cost = tree.cached_cost(r.extend.is_some(), EXTEND_TOKEN_IN_STEPS);
+    let ratio = match strategy {
+        RefillStrategy::AutoMeasured { decode_cost } => {
+            measured_ratio(r.timings).unwrap_or(decode_cost)
+        }
+        RefillStrategy::Auto { decode_cost } | RefillStrategy::AutoSharedPrefix { decode_cost } => {
+            decode_cost
+        }
+        _ => 2.5,
+    };
+    // The tree's cost in cached row-steps, as `choose_path` compares it with a plain pass.
+    let stretches = r
+        .extend
+        .is_some()
+        .then(|| tree.stretches(&stretch_costs(ratio)));
+    let cost = match &stretches {
+        Some((_, c)) => c / ratio,
+        None => tree.stepwise_cost(),
+    };
     match choose_path(strategy, r.timings, w, t, p, cost) {
         Path::Plain => run::prefill(r.prefill, r.timings, r.dims, r.vocab, windows, capacity),
         Path::SharedPrefix => shared_prefix(r, windows, p, capacity),
-        Path::Tree => prefix_tree(r, windows, &tree, capacity),
+        Path::Tree => prefix_tree(r, windows, &tree, stretches.map(|s| s.0), capacity),
     }
 }
 
@@ -231,13 +258,15 @@ fn step_levels(
     Ok((logits, cache))
 }
 
-/// The common prefix once, then the prefix tree below it: the cache rows are regathered only
-/// where the tree branches, and each unbranched stretch of levels runs as one multi-token pass
-/// when the model has the extend graph (else one cached step per level).
+/// The common prefix once, then the prefix tree below it: with the extend graph, one
+/// multi-token pass per stretch of `stretches` (the nodes of its last level from their
+/// ancestors above it, whose cache rows are copied where they move); without it, one cached
+/// step per level, cache rows regathered only where the tree branches.
 fn prefix_tree(
     r: &mut Runner<'_>,
     windows: &[&[Token]],
     tree: &PrefixTree,
+    stretches: Option<Vec<std::ops::Range<usize>>>,
     capacity: usize,
 ) -> Result<(Array2<f32>, KvCache), ModelError> {
     tracing::trace!(
@@ -255,22 +284,36 @@ fn prefix_tree(
         &[&windows[0][..tree.shared]],
         capacity,
     )?;
-    let multi_token = r.extend.is_some();
-    for segment in tree.segments(multi_token) {
-        let first = &tree.levels[segment.start];
-        if !first.continues_in_place(cache.slots) {
-            cache = cache.gather(r.dims, &first.parents)?;
-        }
-        let (l, next) = match r.extend.as_deref_mut() {
-            Some(extend) if segment.len() > 1 => {
-                let rows = tree.segment_tokens(segment);
-                let rows: Vec<&[Token]> = rows.iter().map(Vec::as_slice).collect();
-                run::extend(extend, r.timings, r.dims, r.vocab, cache, &rows)?
+    match (stretches, r.extend.as_deref_mut()) {
+        (Some(stretches), Some(extend)) => {
+            for segment in stretches {
+                let (ancestors, rows) = tree.stretch_rows(segment.clone());
+                let in_place = ancestors.len() == cache.slots
+                    && ancestors.iter().enumerate().all(|(i, &a)| i == a);
+                if !in_place {
+                    cache = cache.gather(r.dims, &ancestors)?;
+                }
+                let (l, next) = if segment.len() == 1 {
+                    let tokens: Vec<Token> = rows.iter().map(|row| row[0]).collect();
+                    run::decode(r.decode, r.timings, r.dims, r.vocab, cache, &tokens)?
+                } else {
+                    let rows: Vec<&[Token]> = rows.iter().map(Vec::as_slice).collect();
+                    run::extend(extend, r.timings, r.dims, r.vocab, cache, &rows)?
+                };
+                logits = l;
+                cache = next;
             }
-            _ => step_levels(r, &tree.levels[segment], cache)?,
-        };
-        logits = l;
-        cache = next;
+        }
+        _ => {
+            for (i, level) in tree.levels.iter().enumerate() {
+                if !level.continues_in_place(cache.slots) {
+                    cache = cache.gather(r.dims, &level.parents)?;
+                }
+                let (l, next) = step_levels(r, &tree.levels[i..i + 1], cache)?;
+                logits = l;
+                cache = next;
+            }
+        }
     }
     let leaves = &tree.leaf_of_window;
     let identity = leaves.len() == cache.slots && leaves.iter().enumerate().all(|(i, &n)| i == n);
