@@ -35,23 +35,9 @@ pub(crate) fn prefill_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
 /// The decode graph's expected signature: per-layer caches `[B, H, C, hd]` in, the new slot
 /// `[L, B, H, 1, hd]` out.
 pub(crate) fn decode_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
-    let layer = vec![None, Some(m.n_head as i64), None, Some(m.head_dim() as i64)];
     let slot = kv_dims(m, Some(1));
-    let mut inputs = vec![
-        port("token", TensorElementType::Int64, vec![None, Some(1)]),
-        port("position", TensorElementType::Int64, vec![Some(1)]),
-    ];
-    for kind in ["cache_keys", "cache_values"] {
-        for l in 0..m.n_layer {
-            inputs.push(port(
-                format!("{kind}_{l}"),
-                TensorElementType::Float32,
-                layer.clone(),
-            ));
-        }
-    }
     (
-        inputs,
+        cached_inputs(m, "token", Some(1)),
         vec![
             port(
                 "logits",
@@ -67,10 +53,27 @@ pub(crate) fn decode_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
 /// The extend graph's expected signature: `T` tokens per row and per-layer caches `[B, H, C,
 /// hd]` in, logits `[B, T, V+1]` and the new slots `[L, B, H, T, hd]` out.
 pub(crate) fn extend_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
-    let layer = vec![None, Some(m.n_head as i64), None, Some(m.head_dim() as i64)];
     let slots = kv_dims(m, None);
+    (
+        cached_inputs(m, "tokens", None),
+        vec![
+            port(
+                "logits",
+                TensorElementType::Float32,
+                vec![None, None, Some(m.vocab_size as i64 + 1)],
+            ),
+            port("new_keys", TensorElementType::Float32, slots.clone()),
+            port("new_values", TensorElementType::Float32, slots),
+        ],
+    )
+}
+
+/// The inputs of a cached graph: its tokens `[B, t]` (under `name`), the position, and the
+/// per-layer caches `[B, H, C, hd]`, keys then values.
+fn cached_inputs(m: &ModelMetadata, name: &str, t: Option<i64>) -> Vec<Port> {
+    let layer = vec![None, Some(m.n_head as i64), None, Some(m.head_dim() as i64)];
     let mut inputs = vec![
-        port("tokens", TensorElementType::Int64, vec![None, None]),
+        port(name, TensorElementType::Int64, vec![None, t]),
         port("position", TensorElementType::Int64, vec![Some(1)]),
     ];
     for kind in ["cache_keys", "cache_values"] {
@@ -82,18 +85,7 @@ pub(crate) fn extend_ports(m: &ModelMetadata) -> (Vec<Port>, Vec<Port>) {
             ));
         }
     }
-    (
-        inputs,
-        vec![
-            port(
-                "logits",
-                TensorElementType::Float32,
-                vec![None, None, Some(m.vocab_size as i64 + 1)],
-            ),
-            port("new_keys", TensorElementType::Float32, slots.clone()),
-            port("new_values", TensorElementType::Float32, slots),
-        ],
-    )
+    inputs
 }
 
 fn kv_dims(m: &ModelMetadata, t: Option<i64>) -> Vec<Option<i64>> {

@@ -237,7 +237,7 @@ mod tests {
         let tree = PrefixTree::new(&w);
         // Only calls count: one pass of three tokens for the three leaves.
         let (cuts, cost) = tree.stretches(&CALLS);
-        assert_eq!((cuts.clone(), cost), (vec![0..3], 1.0));
+        assert_eq!((cuts.len(), cuts[0].clone(), cost), (1, 0..3, 1.0));
         let (ancestors, rows) = tree.stretch_rows(0..3);
         assert_eq!(ancestors, vec![0, 0, 0]);
         assert_eq!(rows, vec![vec![2, 3, 4], vec![5, 3, 4], vec![5, 6, 4]]);
@@ -264,7 +264,7 @@ mod tests {
             copy: 0.5,
         };
         let (cuts, cost) = tree.stretches(&costs);
-        assert_eq!(cuts, vec![0..3]);
+        assert_eq!((cuts.len(), cuts[0].clone()), (1, 0..3));
         // 2 rows x 3 tokens + one call + 2 rows x 2 positions copied.
         assert_eq!(cost, 6.0 + 4.0 + 2.0);
     }

@@ -118,17 +118,7 @@ pub(crate) fn decode(
         tokens.iter().map(|&x| i64::from(x)).collect::<Vec<i64>>(),
     ))
     .map_err(|e| runtime("creating the decode input", e))?;
-    let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
-        .map_err(|e| runtime("creating the decode position", e))?;
-    let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
-        Vec::with_capacity(2 + 2 * dims.layers);
-    inputs.push(("token".into(), tok.into()));
-    inputs.push(("position".into(), pos.into()));
-    for (kind, bufs) in [("cache_keys", &cache.keys), ("cache_values", &cache.values)] {
-        for (l, buf) in bufs.iter().enumerate() {
-            inputs.push((format!("{kind}_{l}").into(), buf.into()));
-        }
-    }
+    let inputs = cached_inputs("token", tok, position, &cache, "decode")?;
     let started = Instant::now();
     let mut out = session.run(inputs).map_err(|e| runtime("decode", e))?;
     let spent = started.elapsed();
@@ -138,21 +128,10 @@ pub(crate) fn decode(
     timings.decode_rows += s as u64;
     timings.decode_attended += (s * (position + 1)) as u64;
     timings.cache_positions_read += (s * position) as u64;
-    let logits_v = take(&mut out, "logits")?;
-    let keys = take(&mut out, "new_keys")?;
-    let values = take(&mut out, "new_values")?;
-    drop(out);
     let v1 = vocab + 1;
-    expect_shape(&logits_v, "decode logits", &[s as i64, v1 as i64])?;
-    let kv = [
-        dims.layers as i64,
-        s as i64,
-        dims.heads as i64,
-        1,
-        dims.head_dim as i64,
-    ];
-    expect_shape(&keys, "decode new_keys", &kv)?;
-    expect_shape(&values, "decode new_values", &kv)?;
+    let (logits_v, keys, values) =
+        cached_outputs(&mut out, dims, &[s as i64, v1 as i64], 1, "decode")?;
+    drop(out);
     cache.push(dims, &keys, &values)?;
     let (_, data) = logits_v
         .try_extract_tensor::<f32>()
@@ -190,17 +169,7 @@ pub(crate) fn extend(
     }
     let tok = Tensor::from_array((vec![s as i64, t as i64], flat))
         .map_err(|e| runtime("creating the extend input", e))?;
-    let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
-        .map_err(|e| runtime("creating the extend position", e))?;
-    let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
-        Vec::with_capacity(2 + 2 * dims.layers);
-    inputs.push(("tokens".into(), tok.into()));
-    inputs.push(("position".into(), pos.into()));
-    for (kind, bufs) in [("cache_keys", &cache.keys), ("cache_values", &cache.values)] {
-        for (l, buf) in bufs.iter().enumerate() {
-            inputs.push((format!("{kind}_{l}").into(), buf.into()));
-        }
-    }
+    let inputs = cached_inputs("tokens", tok, position, &cache, "extend")?;
     let started = Instant::now();
     let mut out = session.run(inputs).map_err(|e| runtime("extend", e))?;
     let spent = started.elapsed();
@@ -210,21 +179,15 @@ pub(crate) fn extend(
     timings.extend_tokens += (s * t) as u64;
     timings.extend_attended += (s * (t * position + t * (t + 1) / 2)) as u64;
     timings.cache_positions_read += (s * position) as u64;
-    let logits_v = take(&mut out, "logits")?;
-    let keys = take(&mut out, "new_keys")?;
-    let values = take(&mut out, "new_values")?;
-    drop(out);
     let v1 = vocab + 1;
-    expect_shape(&logits_v, "extend logits", &[s as i64, t as i64, v1 as i64])?;
-    let kv = [
-        dims.layers as i64,
-        s as i64,
-        dims.heads as i64,
-        t as i64,
-        dims.head_dim as i64,
-    ];
-    expect_shape(&keys, "extend new_keys", &kv)?;
-    expect_shape(&values, "extend new_values", &kv)?;
+    let (logits_v, keys, values) = cached_outputs(
+        &mut out,
+        dims,
+        &[s as i64, t as i64, v1 as i64],
+        t,
+        "extend",
+    )?;
+    drop(out);
     cache.push_many(dims, &keys, &values, t)?;
     let (_, data) = logits_v
         .try_extract_tensor::<f32>()
@@ -239,4 +202,52 @@ pub(crate) fn extend(
             .copy_from_slice(&data[from..from + v1]);
     }
     Ok((logits, cache))
+}
+
+/// The inputs of a cached pass: its tokens (under `name`), the window position of the first,
+/// then every layer's cache buffers, lent to the graph in place.
+fn cached_inputs<'a>(
+    name: &'static str,
+    tokens: Tensor<i64>,
+    position: usize,
+    cache: &'a KvCache,
+    what: &str,
+) -> Result<Vec<(Cow<'a, str>, SessionInputValue<'a>)>, ModelError> {
+    let pos = Tensor::from_array((vec![1i64], vec![position as i64]))
+        .map_err(|e| runtime(&format!("creating the {what} position"), e))?;
+    let mut inputs: Vec<(Cow<'a, str>, SessionInputValue<'a>)> =
+        Vec::with_capacity(2 + cache.keys.len() + cache.values.len());
+    inputs.push((name.into(), tokens.into()));
+    inputs.push(("position".into(), pos.into()));
+    for (kind, bufs) in [("cache_keys", &cache.keys), ("cache_values", &cache.values)] {
+        for (l, buf) in bufs.iter().enumerate() {
+            inputs.push((format!("{kind}_{l}").into(), buf.into()));
+        }
+    }
+    Ok(inputs)
+}
+
+/// A cached pass's logits (of shape `logits_shape`) and the keys and values of its `t` new
+/// positions (`[L, S, H, t, hd]`), each checked against the shape model.json implies.
+fn cached_outputs(
+    out: &mut ort::session::SessionOutputs<'_>,
+    dims: KvDims,
+    logits_shape: &[i64],
+    t: usize,
+    what: &str,
+) -> Result<(DynValue, DynValue, DynValue), ModelError> {
+    let logits = take(out, "logits")?;
+    let keys = take(out, "new_keys")?;
+    let values = take(out, "new_values")?;
+    expect_shape(&logits, &format!("{what} logits"), logits_shape)?;
+    let kv = [
+        dims.layers as i64,
+        logits_shape[0],
+        dims.heads as i64,
+        t as i64,
+        dims.head_dim as i64,
+    ];
+    expect_shape(&keys, &format!("{what} new_keys"), &kv)?;
+    expect_shape(&values, &format!("{what} new_values"), &kv)?;
+    Ok((logits, keys, values))
 }
