@@ -184,19 +184,23 @@ impl OnnxModel {
         Ok(model)
     }
 
-    /// Runs both graphs on a two-token window: catches metadata that disagrees with dynamic
-    /// axes, and a prefill/decode pair that do not compute the same function.
-    fn probe(&mut self, path: &Path) -> Result<(), ModelError> {
-        let window: [Token; 2] = [0, 0];
+    /// The logits of a full forward pass over `window` and the cache after its first token
+    /// alone, both with capacity `window.len()`: what the probes compare a cached pass with.
+    fn probe_reference(
+        &mut self,
+        window: &[Token],
+        path: &Path,
+    ) -> Result<(Array2<f32>, KvCache), ModelError> {
         let v = self.meta.vocab_size;
         let wrap = |e: ModelError| load_err(path, format!("probe run failed: {e}"));
+        let cap = window.len();
         let (full, _) = run::prefill(
             &mut self.prefill,
             &mut self.timings,
             self.dims,
             v,
-            &[&window],
-            2,
+            &[window],
+            cap,
         )
         .map_err(wrap)?;
         let (_, head) = run::prefill(
@@ -205,9 +209,37 @@ impl OnnxModel {
             self.dims,
             v,
             &[&window[..1]],
-            2,
+            cap,
         )
         .map_err(wrap)?;
+        Ok((full, head))
+    }
+
+    /// Refuses a graph whose probe logits `got` differ from the full forward pass's `full`.
+    fn check_probe(
+        full: &Array2<f32>,
+        got: &Array2<f32>,
+        path: &Path,
+        pair: &str,
+    ) -> Result<(), ModelError> {
+        let diff = max_abs_diff(full, got);
+        if diff.is_nan() || diff > 1e-3 {
+            return Err(load_err(
+                path,
+                format!(
+                    "{pair} graphs disagree on a probe window (max |diff| {diff}): not one export"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Runs both graphs on a two-token window: catches metadata that disagrees with dynamic
+    /// axes, and a prefill/decode pair that do not compute the same function.
+    fn probe(&mut self, path: &Path) -> Result<(), ModelError> {
+        let window: [Token; 2] = [0, 0];
+        let (full, head) = self.probe_reference(&window, path)?;
+        let v = self.meta.vocab_size;
         let (step, _) = run::decode(
             &mut self.decode,
             &mut self.timings,
@@ -216,41 +248,16 @@ impl OnnxModel {
             head,
             &window[1..],
         )
-        .map_err(wrap)?;
-        let diff = max_abs_diff(&full, &step);
-        if diff.is_nan() || diff > 1e-3 {
-            return Err(load_err(
-                path,
-                format!("prefill and decode graphs disagree on a probe window (max |diff| {diff}): not one export"),
-            ));
-        }
-        Ok(())
+        .map_err(|e| load_err(path, format!("probe run failed: {e}")))?;
+        Self::check_probe(&full, &step, path, "prefill and decode")
     }
 
     /// Runs the extend graph on a three-token window (one token prefilled, two extended): a
     /// graph that disagrees with the full forward pass is not this model's extend graph.
     fn probe_extend(&mut self, path: &Path) -> Result<(), ModelError> {
         let window: [Token; 3] = [0, 0, 0];
+        let (full, head) = self.probe_reference(&window, path)?;
         let v = self.meta.vocab_size;
-        let wrap = |e: ModelError| load_err(path, format!("probe run failed: {e}"));
-        let (full, _) = run::prefill(
-            &mut self.prefill,
-            &mut self.timings,
-            self.dims,
-            v,
-            &[&window],
-            3,
-        )
-        .map_err(wrap)?;
-        let (_, head) = run::prefill(
-            &mut self.prefill,
-            &mut self.timings,
-            self.dims,
-            v,
-            &[&window[..1]],
-            3,
-        )
-        .map_err(wrap)?;
         let extend = self
             .extend
             .as_mut()
@@ -263,15 +270,8 @@ impl OnnxModel {
             head,
             &[&window[1..]],
         )
-        .map_err(wrap)?;
-        let diff = max_abs_diff(&full, &ext);
-        if diff.is_nan() || diff > 1e-3 {
-            return Err(load_err(
-                path,
-                format!("extend and prefill graphs disagree on a probe window (max |diff| {diff}): not one export"),
-            ));
-        }
-        Ok(())
+        .map_err(|e| load_err(path, format!("probe run failed: {e}")))?;
+        Self::check_probe(&full, &ext, path, "extend and prefill")
     }
 
     /// Whether the model has the multi-token cached pass (format 3), which re-fills use for

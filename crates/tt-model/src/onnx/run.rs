@@ -80,15 +80,7 @@ pub(crate) fn prefill(
     let (_, data) = logits_v
         .try_extract_tensor::<f32>()
         .map_err(|e| runtime("reading prefill logits", e))?;
-    let mut logits = Array2::zeros((w, v1));
-    for r in 0..w {
-        let from = (r * t + t - 1) * v1;
-        logits
-            .row_mut(r)
-            .as_slice_mut()
-            .expect("fresh arrays are contiguous")
-            .copy_from_slice(&data[from..from + v1]);
-    }
+    let logits = last_positions(data, w, t, v1);
     let cache = KvCache::from_prefill(dims, &keys, &values, w, t, capacity)?;
     Ok((logits, cache))
 }
@@ -192,15 +184,7 @@ pub(crate) fn extend(
     let (_, data) = logits_v
         .try_extract_tensor::<f32>()
         .map_err(|e| runtime("reading extend logits", e))?;
-    let mut logits = Array2::zeros((s, v1));
-    for r in 0..s {
-        let from = (r * t + t - 1) * v1;
-        logits
-            .row_mut(r)
-            .as_slice_mut()
-            .expect("fresh arrays are contiguous")
-            .copy_from_slice(&data[from..from + v1]);
-    }
+    let logits = last_positions(data, s, t, v1);
     Ok((logits, cache))
 }
 
@@ -250,4 +234,17 @@ fn cached_outputs(
     expect_shape(&keys, &format!("{what} new_keys"), &kv)?;
     expect_shape(&values, &format!("{what} new_values"), &kv)?;
     Ok((logits, keys, values))
+}
+
+/// The logits after the last of `t` positions of each of `rows` rows, from a `[rows, t, v1]`
+/// buffer.
+fn last_positions(data: &[f32], rows: usize, t: usize, v1: usize) -> Array2<f32> {
+    let mut logits = Array2::zeros((rows, v1));
+    for (r, mut row) in logits.outer_iter_mut().enumerate() {
+        let from = (r * t + t - 1) * v1;
+        row.as_slice_mut()
+            .expect("fresh arrays are contiguous")
+            .copy_from_slice(&data[from..from + v1]);
+    }
+    logits
 }
