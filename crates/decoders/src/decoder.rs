@@ -59,6 +59,14 @@ pub struct Candidates<'a> {
     /// observation tokens sampled after the previous prune (none at `t = 0`), then the action,
     /// reward and value tokens of this step.
     pub new_tokens: &'a [Token],
+    /// The log-probability of each token of `new_tokens` under the model's raw softmax (the
+    /// logits as the model gave them, stop column included, before any filter or temperature),
+    /// in the same layout.
+    pub new_log_probs: &'a [f64],
+    /// Per candidate, the raw-softmax log-probability of its whole generated sequence: the sum
+    /// over every token generated since the plan began (observations, actions, rewards,
+    /// values), `new_log_probs` of this step included.
+    pub sequence_log_probs: &'a [f64],
     /// Tokens per candidate in `new_tokens`.
     pub new_len: usize,
 }
@@ -77,6 +85,11 @@ impl<'a> Candidates<'a> {
     /// Tokens candidate `c` added since its parent was scored.
     pub fn new_tokens_of(&self, c: usize) -> &'a [Token] {
         &self.new_tokens[c * self.new_len..(c + 1) * self.new_len]
+    }
+
+    /// The raw-softmax log-probabilities of [`Candidates::new_tokens_of`]`(c)`.
+    pub fn new_log_probs_of(&self, c: usize) -> &'a [f64] {
+        &self.new_log_probs[c * self.new_len..(c + 1) * self.new_len]
     }
 
     /// The action tokens candidate `c` sampled at this step.
@@ -106,6 +119,8 @@ pub struct Plan {
     pub tokens: Vec<Token>,
     /// Its discounted return estimate.
     pub value: f64,
+    /// The raw-softmax log-probability of every token the search generated for it.
+    pub log_prob: f64,
 }
 
 impl Plan {

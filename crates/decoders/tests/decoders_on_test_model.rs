@@ -339,3 +339,29 @@ fn calibration_temperature_reaches_pbs_only() {
     let off = format!("{p}\ncalibrated = false");
     assert_eq!(run("pbs", &off, &hot).steps[0].returns, cold);
 }
+
+/// The plan's log-probability is the raw-softmax log-probability of every token the search
+/// generated for it, computed here in closed form from the test model's logits: each action
+/// `ln p_a - ln(1 + e^-30)`, each greedy reward and value `h - ln(e^h + 3 + e^-30)` with
+/// `h = 2`, the greedy observation `6 - ln(e^6 + 3 + e^-30)`.
+#[test]
+fn plan_log_probability_is_the_raw_softmax_of_its_tokens() {
+    let (p, _) = plan(
+        "beam",
+        "horizon = 2\nbeam_width = 4\nn_expand = 2\ncdf_act = \"none\"",
+        3,
+    );
+    let probs = [0.1f64, 0.2, 0.32, 0.38];
+    let stop = (-30f64).exp();
+    let peaked = |h: f64| h - (h.exp() + 3.0 + stop).ln();
+    let actions: f64 = [p.tokens[1], p.tokens[5]]
+        .iter()
+        .map(|a| probs[*a as usize].ln() - (1.0 + stop).ln())
+        .sum();
+    let expected = actions + 4.0 * peaked(HEIGHT) + peaked(6.0);
+    assert!(
+        (p.log_prob - expected).abs() < 1e-5,
+        "{} against {expected}",
+        p.log_prob
+    );
+}
