@@ -2,8 +2,11 @@
 //! loop) and the config-time validators, plugged into the `experiments` crate's seams.
 
 mod episode;
+mod episode_metrics;
 mod models;
+mod task;
 mod validators;
+mod versions;
 
-pub use episode::TaskRunner;
+pub use task::TaskRunner;
 pub use validators::{ModelChecker, RegistryValidator};

@@ -7,6 +7,8 @@
 //! after pruning, timings. A decoder only says which beams to expand, how to score the
 //! candidates and which to keep.
 
+use std::collections::BTreeMap;
+
 use crate::diagnostics::{PlanDiagnostics, StepDiagnostics};
 use crate::filters::FilterChain;
 use crate::moments::ValueHeads;
@@ -189,6 +191,15 @@ pub trait Decoder: Send + std::fmt::Debug {
         argmax_by(beams.kept, |c| beams.candidates.returns[c])
     }
 
+    /// The decoder's metrics of one finished plan, one value per name: what an episode's
+    /// record keeps per executed step (series `<name>`) and summarises (`mean_<name>`).
+    /// Default: the mean over the plan's steps of each metric the steps reported with
+    /// [`StepDiagnostics::metric`] (non-finite values skipped; a metric no step reported is
+    /// left out). Override it for metrics of the plan as a whole.
+    fn plan_metrics(&self, plan: &PlanDiagnostics, out: &mut BTreeMap<String, f64>) {
+        step_means(plan, out);
+    }
+
     /// Plans from `prefix` (context transitions followed by the current observation).
     fn plan(
         &mut self,
@@ -198,6 +209,22 @@ pub trait Decoder: Send + std::fmt::Debug {
         rng: &mut PlanRng,
     ) -> Result<(Plan, PlanDiagnostics), DecodeError> {
         crate::search::run(self, model, heads, prefix, rng)
+    }
+}
+
+/// The mean over `plan`'s steps of each step metric, over the steps where it is finite (the
+/// default [`Decoder::plan_metrics`]).
+pub fn step_means(plan: &PlanDiagnostics, out: &mut BTreeMap<String, f64>) {
+    let mut sums: BTreeMap<&str, (f64, usize)> = BTreeMap::new();
+    for (name, x) in plan.steps.iter().flat_map(|s| &s.metrics) {
+        if x.is_finite() {
+            let e = sums.entry(name).or_default();
+            e.0 += x;
+            e.1 += 1;
+        }
+    }
+    for (name, (sum, n)) in sums {
+        out.insert(name.to_string(), sum / n as f64);
     }
 }
 

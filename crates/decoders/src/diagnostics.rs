@@ -1,7 +1,11 @@
-//! What every decoder reports about a plan: per-step candidate scores (and, for PBS, the
-//! portfolio), solver incidents, and where the time went.
+//! What every decoder reports about a plan: per-step candidate scores, the decoder's own named
+//! metrics, QP solves and their failures, and where the time went.
+
+use std::collections::BTreeMap;
 
 use serde::Serialize;
+
+pub use portfolio::{Recovery, SolveFailure, SolveReport, SolverEvent};
 
 /// Wall-clock time of one plan, split by component (seconds).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -29,37 +33,6 @@ impl Timings {
     }
 }
 
-/// The portfolio PBS solved at one step.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct PortfolioStep {
-    /// Backend that produced the weights (after any retries).
-    pub backend: String,
-    /// Its status, as the backend reported it.
-    pub status: String,
-    /// Iterations the backend used.
-    pub iterations: usize,
-    /// Solve time reported by the backend (seconds).
-    pub solve_time: f64,
-    /// Portfolio weights, one per candidate.
-    pub weights: Vec<f64>,
-    /// Trajectory means `mu` (calibrated).
-    pub mu: Vec<f64>,
-    /// Trajectory standard deviations `sigma` (horizon-scaled).
-    pub sigma: Vec<f64>,
-}
-
-/// One solver failure and what was done about it. Never silent: every occurrence is recorded
-/// here and logged.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SolverEvent {
-    /// Backend that failed.
-    pub backend: String,
-    /// Its error.
-    pub error: String,
-    /// What happened next: "retry with <backend>", "fallback to top-b", "error".
-    pub action: String,
-}
-
 /// What happened at one planning step (one expand / score / prune round).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct StepDiagnostics {
@@ -75,9 +48,14 @@ pub struct StepDiagnostics {
     pub distinct_candidates: usize,
     /// Number of distinct token sequences among the kept beams: the effective beam width.
     pub effective_beam_width: usize,
-    /// The portfolio (PBS only).
-    pub portfolio: Option<PortfolioStep>,
-    /// Solver failures at this step.
+    /// The decoder's own metrics of this step, by name (PBS: its portfolio's effective size,
+    /// spreads, ...), reported with [`StepDiagnostics::metric`]. By default
+    /// ([`crate::Decoder::plan_metrics`]) each becomes one value per plan, its mean over the
+    /// plan's steps.
+    pub metrics: BTreeMap<String, f64>,
+    /// The QP solve whose result the decoder used at this step, if it solved one.
+    pub solve: Option<SolveReport>,
+    /// Failed QP solves at this step, each with what the decoder did next.
     pub solver_events: Vec<SolverEvent>,
     /// Seconds spent in QP backends at this step (counted into [`Timings::solver`]).
     pub solver_time: f64,
@@ -94,6 +72,14 @@ pub struct PlanDiagnostics {
     pub chosen_beam: usize,
     /// Time split.
     pub timings: Timings,
+}
+
+impl StepDiagnostics {
+    /// Reports the decoder's metric `name` at this step (a non-finite value is skipped when
+    /// the runner averages).
+    pub fn metric(&mut self, name: &str, value: f64) {
+        self.metrics.insert(name.to_string(), value);
+    }
 }
 
 impl PlanDiagnostics {

@@ -33,7 +33,9 @@ mod search;
 pub use backends::BackendSpec;
 pub use beam::BeamSearch;
 pub use decoder::{Candidates, Decoder, FinalBeams, Plan, SearchConfig};
-pub use diagnostics::{PlanDiagnostics, PortfolioStep, SolverEvent, StepDiagnostics, Timings};
+pub use diagnostics::{
+    PlanDiagnostics, Recovery, SolveFailure, SolveReport, SolverEvent, StepDiagnostics, Timings,
+};
 pub use diverse_beam::DiverseBeam;
 pub use error::{ConfigError, DecodeError};
 pub use moments::ValueHeads;

@@ -19,7 +19,7 @@
 use crate::backends::BackendSpec;
 use crate::config::{non_negative, TtSearchParams};
 use crate::decoder::{argmax_by, top_k_indices, Candidates, Decoder, FinalBeams, SearchConfig};
-use crate::diagnostics::{PortfolioStep, SolverEvent, StepDiagnostics};
+use crate::diagnostics::{Recovery, SolveFailure, SolveReport, SolverEvent, StepDiagnostics};
 use crate::moments::ValueHeads;
 use crate::params::{Extension, ParamError};
 use crate::{DecodeError, PlanRng, Registry};
@@ -190,7 +190,8 @@ impl Pbs {
         &self.params
     }
 
-    /// Tries every backend in order; `Err` carries the failures when all failed.
+    /// Tries every backend in order, recording each failure with what follows it; `None` when
+    /// all failed.
     fn solve(
         &self,
         problem: &PortfolioProblem,
@@ -200,21 +201,33 @@ impl Pbs {
             let start = Instant::now();
             let result = backend.solve(problem);
             diag.solver_time += start.elapsed().as_secs_f64();
-            let error = match result {
-                Ok(p) if p.weights.iter().all(|w| w.is_finite() && *w >= 0.0) => return Some(p),
-                Ok(_) => "returned non-finite or negative weights".to_string(),
-                Err(e) => e.to_string(),
+            let failure = match result {
+                Ok(p) if p.weights.iter().all(|w| w.is_finite() && *w >= 0.0) => {
+                    diag.solve = Some(SolveReport {
+                        backend: backend.name().to_string(),
+                        status: p.status,
+                        iterations: p.iterations,
+                        solve_time: p.solve_time.as_secs_f64(),
+                    });
+                    return Some(p);
+                }
+                Ok(_) => SolveFailure::InvalidWeights,
+                Err(e) => SolveFailure::from(&e),
             };
-            let action = match (self.backends.get(i + 1), self.params.on_failure) {
-                (Some(next), _) => format!("retry with {}", next.name()),
-                (None, FailurePolicy::TopB) => "fallback to top-b".to_string(),
-                (None, FailurePolicy::Error) => "error".to_string(),
+            let recovery = match (self.backends.get(i + 1), self.params.on_failure) {
+                (Some(next), _) => Recovery::Retry {
+                    backend: next.name().to_string(),
+                },
+                (None, FailurePolicy::TopB) => Recovery::Fallback {
+                    rule: "top_b".to_string(),
+                },
+                (None, FailurePolicy::Error) => Recovery::Stop,
             };
-            tracing::warn!(step = diag.step, backend = backend.name(), %error, %action, "portfolio solve failed");
+            tracing::warn!(step = diag.step, backend = backend.name(), %failure, %recovery, "portfolio solve failed");
             diag.solver_events.push(SolverEvent {
                 backend: backend.name().to_string(),
-                error,
-                action,
+                failure,
+                recovery,
             });
         }
         None
@@ -299,15 +312,7 @@ impl Decoder for Pbs {
         }
         match solved {
             Some(p) => {
-                diag.portfolio = Some(PortfolioStep {
-                    backend: self.backends[diag.solver_events.len()].name().to_string(),
-                    status: format!("{:?}", p.status),
-                    iterations: p.iterations,
-                    solve_time: p.solve_time.as_secs_f64(),
-                    weights: p.weights.clone(),
-                    mu: self.last.mu.clone(),
-                    sigma,
-                });
+                portfolio_metrics(&p.weights, &self.last.mu, &sigma, diag);
                 Ok(p.weights)
             }
             None if self.params.on_failure == FailurePolicy::TopB => Ok(c.returns.to_vec()),
@@ -316,7 +321,7 @@ impl Decoder for Pbs {
                 reason: diag
                     .solver_events
                     .iter()
-                    .map(|e| format!("{}: {}", e.backend, e.error))
+                    .map(|e| format!("{}: {}", e.backend, e.failure))
                     .collect::<Vec<_>>()
                     .join("; "),
             }),
@@ -356,6 +361,44 @@ impl Decoder for Pbs {
     }
 }
 
+/// PBS's metrics of one solved portfolio, reported through [`StepDiagnostics::metric`] (the
+/// runner averages them over the plan's steps, then over the episode as `mean_<name>`):
+/// - `portfolio_effective_size`: `1 / sum w^2`, the number of candidates the weights spread
+///   over;
+/// - `portfolio_mu`, `portfolio_sigma`: the scale of the problem, the mean candidate `mu` and
+///   `sigma`;
+/// - `portfolio_mu_spread`, `portfolio_variance_spread`: the population standard deviations
+///   across candidates of `mu` and of `sigma^2`. Only differences between candidates matter on
+///   the simplex (adding a constant to every `mu` leaves the solution unchanged), so these, not
+///   the levels, say whether the return or the risk term decides;
+/// - `portfolio_mu_shortfall`: `max mu - w'mu`, the predicted return given up for less risk;
+/// - `portfolio_mu_sigma_corr`: Pearson's correlation of `mu` and `sigma` across candidates
+///   (when the model is surest of its worst plans, corr near 1, any risk aversion moves weight
+///   to them); skipped where undefined (all `mu` or all `sigma` equal).
+pub fn portfolio_metrics(weights: &[f64], mu: &[f64], sigma: &[f64], diag: &mut StepDiagnostics) {
+    use statrs::statistics::Statistics;
+    let size = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
+    if size.is_finite() {
+        diag.metric("portfolio_effective_size", size);
+    }
+    if mu.is_empty() {
+        return;
+    }
+    let variance: Vec<f64> = sigma.iter().map(|s| s * s).collect();
+    diag.metric("portfolio_mu", mu.mean());
+    diag.metric("portfolio_sigma", sigma.mean());
+    diag.metric("portfolio_mu_spread", mu.population_std_dev());
+    diag.metric("portfolio_variance_spread", variance.population_std_dev());
+    let best = mu.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let held: f64 = weights.iter().zip(mu).map(|(w, m)| w * m).sum();
+    diag.metric("portfolio_mu_shortfall", best - held);
+    let corr =
+        mu.population_covariance(sigma) / (mu.population_std_dev() * sigma.population_std_dev());
+    if corr.is_finite() {
+        diag.metric("portfolio_mu_sigma_corr", corr);
+    }
+}
+
 /// Draws `b` indices with replacement, index `i` with probability `weights[i] / sum`, sorted
 /// ascending (so duplicates are adjacent). Zero-weight indices are never drawn.
 pub fn sample_with_replacement(weights: &[f64], b: usize, rng: &mut PlanRng) -> Vec<usize> {
@@ -374,4 +417,35 @@ pub fn sample_with_replacement(weights: &[f64], b: usize, rng: &mut PlanRng) -> 
         .collect();
     out.sort_unstable();
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn portfolio_metrics_by_hand() {
+        // Hand-computed: mu (1, 3), sigma (1, 2) -> mu std 1, sigma^2 (1, 4) std 1.5; weights
+        // (0.5, 0.5): effective size 2, they hold 2 of the best 3 (shortfall 1); two points
+        // always lie on a line, mu rises with sigma: correlation 1.
+        let mut d = StepDiagnostics::default();
+        portfolio_metrics(&[0.5, 0.5], &[1.0, 3.0], &[1.0, 2.0], &mut d);
+        let m = &d.metrics;
+        assert_eq!(m["portfolio_effective_size"], 2.0);
+        assert_eq!(m["portfolio_mu"], 2.0);
+        assert_eq!(m["portfolio_sigma"], 1.5);
+        assert!((m["portfolio_mu_spread"] - 1.0).abs() < 1e-12);
+        assert!((m["portfolio_variance_spread"] - 1.5).abs() < 1e-12);
+        assert_eq!(m["portfolio_mu_shortfall"], 1.0);
+        assert!((m["portfolio_mu_sigma_corr"] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_undefined_correlation_is_not_reported() {
+        // Every candidate predicts the same mu: the correlation is 0 / 0.
+        let mut d = StepDiagnostics::default();
+        portfolio_metrics(&[0.5, 0.5], &[2.0, 2.0], &[1.0, 2.0], &mut d);
+        assert!(!d.metrics.contains_key("portfolio_mu_sigma_corr"));
+        assert_eq!(d.metrics["portfolio_mu_spread"], 0.0);
+    }
 }

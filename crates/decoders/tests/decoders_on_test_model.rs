@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use decoders::pbs::{FailurePolicy, PbsParams};
-use decoders::{build_decoder, DecodeError, Decoder, Pbs, PlanRng};
+use decoders::{build_decoder, DecodeError, Decoder, Pbs, PlanRng, Recovery};
 use rand::SeedableRng;
 use std::sync::Arc;
 use tt_model::testing::ClosedFormModel;
@@ -122,19 +122,19 @@ fn pbs_with_no_risk_and_tiny_alpha_concentrates_on_the_best() {
         9,
     );
     let step = &d.steps[0];
-    let port = step.portfolio.as_ref().expect("solved");
+    // PBS's scores are the portfolio weights, its candidates' returns the means `mu`.
+    let (weights, mu) = (&step.scores, &step.returns);
     let best = er(0, 2) + 0.99 * ev(0, 2);
-    let on_best: f64 = port
-        .weights
+    let on_best: f64 = weights
         .iter()
-        .zip(&port.mu)
+        .zip(mu)
         .filter(|(_, m)| (*m - best).abs() < 1e-9)
         .map(|(w, _)| w)
         .sum();
     assert!(on_best > 1.0 - 1e-9, "weight on the best: {on_best}");
     assert_eq!(step.effective_beam_width, 1);
     assert_eq!(p.tokens[1], 2);
-    assert_eq!(port.backend, "native");
+    assert_eq!(step.solve.as_ref().expect("solved").backend, "native");
 }
 
 /// With alpha dominating (`alpha w'w` with delta = 0), the KKT solution is
@@ -150,12 +150,13 @@ fn pbs_with_large_alpha_samples_near_uniformly() {
         11,
     );
     let step = &d.steps[0];
-    let port = step.portfolio.as_ref().unwrap();
-    let n = port.weights.len() as f64;
-    let mean: f64 = port.mu.iter().sum::<f64>() / n;
-    let spread = port.mu.iter().map(|m| (m - mean).abs()).fold(0.0, f64::max);
+    let (weights, mu) = (&step.scores, &step.returns);
+    assert!(step.solve.is_some());
+    let n = weights.len() as f64;
+    let mean: f64 = mu.iter().sum::<f64>() / n;
+    let spread = mu.iter().map(|m| (m - mean).abs()).fold(0.0, f64::max);
     let bound = spread / (2.0 * alpha) + 1e-9;
-    for w in &port.weights {
+    for w in weights {
         assert!(
             (w - 1.0 / n).abs() <= bound,
             "w = {w}, 1/N = {}, bound {bound}",
@@ -163,7 +164,7 @@ fn pbs_with_large_alpha_samples_near_uniformly() {
         );
     }
     let best = er(0, 2) + 0.99 * ev(0, 2);
-    let share = port.mu.iter().filter(|m| (*m - best).abs() < 1e-9).count() as f64 / n;
+    let share = mu.iter().filter(|m| (*m - best).abs() < 1e-9).count() as f64 / n;
     let kept_best = step
         .kept
         .iter()
@@ -224,15 +225,23 @@ fn pbs_solver_failures_follow_the_policy_and_are_recorded() {
     let (_, d) = retry.plan(&mut model(), &heads(), &[0], &mut rng).unwrap();
     for s in &d.steps {
         assert_eq!(s.solver_events.len(), 1);
-        assert_eq!(s.solver_events[0].action, "retry with native");
-        assert_eq!(s.portfolio.as_ref().unwrap().backend, "native");
+        assert_eq!(
+            s.solver_events[0].recovery,
+            Recovery::Retry {
+                backend: "native".into()
+            }
+        );
+        assert_eq!(s.solve.as_ref().unwrap().backend, "native");
     }
 
     let mut top_b = pbs_with(vec![Box::new(Broken)], FailurePolicy::TopB);
     let (_, d) = top_b.plan(&mut model(), &heads(), &[0], &mut rng).unwrap();
     assert_eq!(d.solver_events().count(), 2);
-    assert!(d.solver_events().all(|e| e.action == "fallback to top-b"));
-    assert!(d.steps.iter().all(|s| s.portfolio.is_none()));
+    let top_b_rule = Recovery::Fallback {
+        rule: "top_b".into(),
+    };
+    assert!(d.solver_events().all(|e| e.recovery == top_b_rule));
+    assert!(d.steps.iter().all(|s| s.solve.is_none()));
     // Top-b of the step: the kept candidates are the best by return.
     let s0 = &d.steps[0];
     assert_eq!(s0.kept, decoders::decoder::top_k_indices(&s0.returns, 4));

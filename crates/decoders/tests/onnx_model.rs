@@ -113,10 +113,7 @@ fn closed_loop_runs_on_an_exported_model() {
         let (action, diag) = planner.act(&obs, &mut rng).unwrap();
         assert_eq!(action.len(), 2);
         assert!(action.iter().all(|a| a.is_finite()));
-        assert!(
-            diag.steps.iter().all(|s| s.portfolio.is_some()),
-            "step {step}"
-        );
+        assert!(diag.steps.iter().all(|s| s.solve.is_some()), "step {step}");
         planner.observe(&obs, &action, 0.5).unwrap();
         obs = obs.iter().map(|x| x + 0.1).collect();
     }

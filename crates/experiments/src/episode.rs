@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use portfolio::{SolveStatus, SolverEvent};
 use serde::{Deserialize, Serialize};
 
 use crate::error::RunError;
@@ -30,6 +31,25 @@ pub struct Diagnostics {
     pub solver_failures: u64,
     /// Any further decoder-specific scalars (kept open so decoders can add their own).
     pub extra: BTreeMap<String, f64>,
+    /// How many accepted QP solves ended with each status (absent from records made before it
+    /// was kept, and for decoders that solve none).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub solver_statuses: BTreeMap<SolveStatus, u64>,
+    /// Every failed QP solve: where, which backend, why, and what the decoder did next.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub solver_events: Vec<RecordedSolverEvent>,
+}
+
+/// A failed QP solve as a record keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordedSolverEvent {
+    /// Episode step (0-based) whose plan it belongs to.
+    pub step: u64,
+    /// Planning step within that plan's horizon.
+    pub planning_step: usize,
+    /// The backend, the failure and the recovery.
+    #[serde(flatten)]
+    pub event: SolverEvent,
 }
 
 /// What a runner returns for one finished episode.

@@ -62,7 +62,8 @@ pub mod validate;
 
 pub use config::{load, parse, Experiment};
 pub use episode::{
-    Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, StepReport,
+    Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, RecordedSolverEvent,
+    StepReport,
 };
 pub use error::{ConfigError, ExperimentError, RunError, StoreError};
 pub use plan::{expand, RunSpec};

@@ -97,8 +97,7 @@ impl EpisodeRunner for SyntheticRunner {
             outcome: Outcome::TimeLimit,
             diagnostics: Diagnostics {
                 mean_effective_beam_width: Some(mean_width),
-                solver_failures: 0,
-                extra: BTreeMap::new(),
+                ..Diagnostics::default()
             },
             series: BTreeMap::from([("effective_beam_width".to_string(), widths)]),
         })

@@ -12,6 +12,7 @@
 mod backend;
 mod clarabel_backend;
 mod error;
+mod events;
 pub mod instances;
 mod native;
 mod osqp_backend;
@@ -22,6 +23,7 @@ mod solution;
 pub use backend::{BackendKind, QpBackend, UnknownBackend};
 pub use clarabel_backend::ClarabelBackend;
 pub use error::{ProblemError, SimilarityError, SolveError};
+pub use events::{Recovery, SolveFailure, SolveReport, SolverEvent};
 pub use native::NativeBackend;
 pub use osqp_backend::OsqpBackend;
 pub use problem::{Kkt, PortfolioProblem};

@@ -7,7 +7,9 @@ use std::time::Duration;
 ///
 /// Only [`SolveStatus::Solved`] comes back inside a [`Portfolio`]; every other status is
 /// returned as [`crate::SolveError::NotConverged`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SolveStatus {
     /// Optimal to the backend's tolerances.
