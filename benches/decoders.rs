@@ -52,7 +52,7 @@ fn decoders() -> Vec<(&'static str, Box<dyn Decoder>)> {
     let table = |extra: &str| -> toml::Table {
         format!("{TT_HALFCHEETAH_MEDIUM}\n{extra}").parse().unwrap()
     };
-    let sampling: toml::Table = "horizon = 5\nsamples = 64".parse().unwrap();
+    let sampling: toml::Table = "horizon = 5\nbeam_width = 64".parse().unwrap();
     vec![
         ("beam", build_decoder("beam", table("")).unwrap()),
         (

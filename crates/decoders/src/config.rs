@@ -1,8 +1,9 @@
 //! TT's search parameters (shared by the tree decoders), the checks of the fields decoders
 //! share, and the `"none"` spelling of optional numbers (TOML has no null).
 
-use crate::filters::{Cdf, FilterChain, TopK};
-use crate::params::{ParamError, Params};
+use crate::filter_params::{build_chain, canonical, FilterSpec, Shorthand};
+use crate::filters::{Cdf, TopK};
+use crate::params::{fields, read, ParamError, Params};
 use crate::{Registry, SearchConfig};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -10,7 +11,9 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 /// n_expand 2, k_obs 1, k_act none, cdf_obs none, cdf_act 0.6, context 5, discount 0.99).
 ///
 /// Optional filters are disabled in TOML with the string `"none"` (TOML has no null), e.g.
-/// `cdf_act = "none"` for walker2d-medium-replay.
+/// `cdf_act = "none"` for walker2d-medium-replay. `k_act`/`cdf_act` and `k_obs`/`cdf_obs` are
+/// TT's shorthand for a chain; `action_filters` / `observation_filters` give any chain in order
+/// instead ([`crate::filter_params`]), and a chain TT's shorthand expresses resolves to it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TtSearchParams {
@@ -36,7 +39,19 @@ pub struct TtSearchParams {
     pub max_context_transitions: usize,
     /// Discount of the return estimate.
     pub discount: f64,
+    /// The action tokens' filter chain, in order, where `k_act` / `cdf_act` cannot say it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_filters: Option<Vec<FilterSpec>>,
+    /// The observation tokens' filter chain, where `k_obs` / `cdf_obs` cannot say it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observation_filters: Option<Vec<FilterSpec>>,
 }
+
+/// Each chain key with the shorthand keys it replaces.
+pub(crate) const CHAINS: [(&str, [&str; 2]); 2] = [
+    ("action_filters", ["k_act", "cdf_act"]),
+    ("observation_filters", ["k_obs", "cdf_obs"]),
+];
 
 impl Default for TtSearchParams {
     fn default() -> Self {
@@ -50,11 +65,86 @@ impl Default for TtSearchParams {
             cdf_act: Some(0.6),
             max_context_transitions: 5,
             discount: 0.99,
+            action_filters: None,
+            observation_filters: None,
         }
     }
 }
 
 impl TtSearchParams {
+    /// Every key the table may hold.
+    pub fn field_names() -> Vec<String> {
+        let mut names = fields::<Self>();
+        names.extend(CHAINS.iter().map(|(chain, _)| chain.to_string()));
+        names
+    }
+
+    /// Reads the parameters from `table` (`also`: the other keys a combined table may hold,
+    /// listed when a key is unknown). A chain and a shorthand of the same token kind given
+    /// together are refused: which one holds would be a guess.
+    pub fn read_table(table: &toml::Table, also: &[String]) -> Result<Self, ParamError> {
+        let mut p: Self = read(table, &Self::field_names(), also)?;
+        for (chain, shorthand) in CHAINS {
+            if !table.contains_key(chain) {
+                continue;
+            }
+            let set = shorthand.iter().find(|k| {
+                table
+                    .get(**k)
+                    .is_some_and(|v| v.as_str().is_none_or(|w| !w.eq_ignore_ascii_case("none")))
+            });
+            if let Some(k) = set {
+                return Err(ParamError::field(
+                    *k,
+                    format!(
+                        "give either `{chain}` or TT's shorthand `{}` / `{}`, not both",
+                        shorthand[0], shorthand[1]
+                    ),
+                ));
+            }
+            if chain == "action_filters" {
+                (p.k_act, p.cdf_act) = (None, None);
+            } else {
+                (p.k_obs, p.cdf_obs) = (None, None);
+            }
+        }
+        Ok(p)
+    }
+
+    /// The action and observation chains as filter lists, checked.
+    fn chain_specs(&self) -> Result<[Vec<FilterSpec>; 2], ParamError> {
+        let specs = |chain: &Option<Vec<FilterSpec>>, k, cdf_v, names: [&str; 2]| match chain {
+            Some(c) => Ok(c.clone()),
+            None => {
+                top_k(names[0], k)?;
+                cdf(names[1], cdf_v)?;
+                Ok(Shorthand { k, cdf: cdf_v }.specs())
+            }
+        };
+        Ok([
+            specs(&self.action_filters, self.k_act, self.cdf_act, CHAINS[0].1)?,
+            specs(
+                &self.observation_filters,
+                self.k_obs,
+                self.cdf_obs,
+                CHAINS[1].1,
+            )?,
+        ])
+    }
+
+    /// The one resolved form of the filters: TT's shorthand where it expresses the chain, the
+    /// chain otherwise.
+    fn canonical_filters(mut self) -> Result<Self, ParamError> {
+        let [actions, observations] = self.chain_specs()?;
+        build_chain(CHAINS[0].0, &actions)?;
+        build_chain(CHAINS[1].0, &observations)?;
+        let (a, a_chain) = canonical(&actions);
+        let (o, o_chain) = canonical(&observations);
+        (self.k_act, self.cdf_act, self.action_filters) = (a.k, a.cdf, a_chain);
+        (self.k_obs, self.cdf_obs, self.observation_filters) = (o.k, o.cdf, o_chain);
+        Ok(self)
+    }
+
     /// The [`SearchConfig`] with TT's filter chains; `Err` names the first field out of range.
     pub fn search_config(&self) -> Result<SearchConfig, ParamError> {
         positive("horizon", self.horizon)?;
@@ -62,28 +152,29 @@ impl TtSearchParams {
         positive("n_expand", self.n_expand)?;
         positive("max_context_transitions", self.max_context_transitions)?;
         check_discount(self.discount)?;
+        // A shorthand's range errors name the shorthand's key, a chain's its element.
+        let [actions, observations] = self.chain_specs()?;
         Ok(SearchConfig {
             horizon: self.horizon,
             beam_width: self.beam_width,
             n_expand: self.n_expand,
             max_context_transitions: self.max_context_transitions,
             discount: self.discount,
-            action_filters: FilterChain::tt(
-                top_k("k_act", self.k_act)?,
-                cdf("cdf_act", self.cdf_act)?,
-            ),
-            observation_filters: FilterChain::tt(
-                top_k("k_obs", self.k_obs)?,
-                cdf("cdf_obs", self.cdf_obs)?,
-            ),
+            action_filters: build_chain(CHAINS[0].0, &actions)?,
+            observation_filters: build_chain(CHAINS[1].0, &observations)?,
         })
     }
 }
 
 impl Params for TtSearchParams {
+    fn from_table(table: &toml::Table) -> Result<Self, ParamError> {
+        Self::read_table(table, &[])
+    }
+
     fn resolve(self, _: &Registry) -> Result<Self, ParamError> {
-        self.search_config()?;
-        Ok(self)
+        let resolved = self.canonical_filters()?;
+        resolved.search_config()?;
+        Ok(resolved)
     }
 }
 

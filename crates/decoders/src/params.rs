@@ -98,7 +98,7 @@ pub struct WithSearch<E> {
 
 impl<E: Extension> Params for WithSearch<E> {
     fn from_table(table: &toml::Table) -> Result<Self, ParamError> {
-        let search_fields = fields::<TtSearchParams>();
+        let search_fields = TtSearchParams::field_names();
         let own_fields = fields::<E>();
         let (mut search, mut own) = (toml::Table::new(), toml::Table::new());
         for (k, v) in table {
@@ -109,7 +109,7 @@ impl<E: Extension> Params for WithSearch<E> {
             }
         }
         Ok(WithSearch {
-            search: read(&search, &search_fields, &own_fields)?,
+            search: TtSearchParams::read_table(&search, &own_fields)?,
             own: read(&own, &own_fields, &search_fields)?,
         })
     }

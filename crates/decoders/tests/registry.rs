@@ -135,7 +135,112 @@ fn errors_name_the_field_and_why() {
     assert_eq!(e.field.as_deref(), Some("k_act"));
     let e = error("sampling", "n_expand = 2");
     assert_eq!(e.field.as_deref(), Some("n_expand"));
-    assert!(e.reason.contains("samples"), "{e}");
+    assert!(e.reason.contains("must be 1"), "{e}");
+    // A chain and the shorthand it replaces are not given together.
+    let e = error("beam", "action_filters = [{ top_p = 0.9 }]\ncdf_act = 0.5");
+    assert_eq!(e.field.as_deref(), Some("cdf_act"));
+    assert!(e.reason.contains("not both"), "{e}");
+    let e = error("pbs", "observation_filters = [{ cdf = 2.0 }]");
+    assert_eq!(e.field.as_deref(), Some("observation_filters[0]"));
+    let e = error("beam", "action_filters = [{ top_q = 0.9 }]");
+    assert_eq!(e.field.as_deref(), Some("action_filters[0].top_q"));
+    assert!(e.reason.contains("top_p"), "{e}");
+    let e = error("sampling", "samples = 8\nbeam_width = 8");
+    assert_eq!(e.field.as_deref(), Some("samples"));
+}
+
+/// One resolved form, and so one run id, per filter configuration however it is written:
+/// TT's shorthand, the same chain spelt out, an identity temperature; and sampling's keys
+/// before they were shared.
+#[test]
+fn filter_chains_resolve_to_one_form() {
+    let r = Registry::with_builtins();
+    let resolve = |kind: &str, p: &str| r.resolve(kind, &table(p)).unwrap();
+    for kind in ["beam", "diverse_beam", "pbs"] {
+        let tt = resolve(kind, "");
+        assert_eq!(tt, resolve(kind, "cdf_act = 0.6"));
+        assert_eq!(tt, resolve(kind, "action_filters = [{ cdf = 0.6 }]"));
+        assert_eq!(
+            tt,
+            resolve(
+                kind,
+                "action_filters = [{ temperature = 1 }, { cdf = 0.6 }]"
+            )
+        );
+        assert_eq!(tt, resolve(kind, "observation_filters = [{ top_k = 1 }]"));
+        assert!(!tt.contains_key("action_filters"), "{tt:?}");
+        // Another order is another chain (top-k first renormalises over fewer tokens).
+        let other = resolve(kind, "action_filters = [{ top_k = 4 }, { cdf = 0.6 }]");
+        assert_eq!(other["cdf_act"].as_str(), Some("none"));
+        assert_eq!(
+            other["action_filters"].as_array().map(Vec::len),
+            Some(2),
+            "{other:?}"
+        );
+        // The resolved form reads back to itself.
+        assert_eq!(other, r.resolve(kind, &other).unwrap());
+    }
+    assert_eq!(
+        resolve("sampling", "samples = 64\ncdf = 0.6\ntop_k = 5"),
+        resolve("sampling", "beam_width = 64\ncdf_act = 0.6\nk_act = 5")
+    );
+    assert_eq!(
+        resolve("sampling", "temperature = 0.5\ntop_p = 0.9"),
+        resolve(
+            "sampling",
+            "action_filters = [{ temperature = 0.5 }, { top_p = 0.9 }]"
+        )
+    );
+    assert_eq!(
+        resolve("sampling", "temperature = 1.0"),
+        resolve("sampling", "")
+    );
+}
+
+/// A chain from TOML is the chain the decoder samples with: on the closed-form rule of the
+/// decoder tests (action probabilities 0.1, 0.2, 0.32, 0.38), greedy actions (`top_k = 1`)
+/// always take action 3, and a temperature near zero before the draw does the same.
+#[test]
+fn a_configured_chain_is_what_the_decoder_samples_with() {
+    use rand::SeedableRng;
+    use std::sync::Arc;
+    use tt_model::testing::ClosedFormModel;
+    let layout = tt_model::Layout {
+        observation_dim: 1,
+        action_dim: 1,
+        vocab_size: 4,
+    };
+    let rule: tt_model::testing::LogitFn = Arc::new(|_, dim, out: &mut [f32]| {
+        for (x, p) in out.iter_mut().zip([0.1f32, 0.2, 0.32, 0.38]) {
+            *x = p.ln();
+        }
+        out[4] = -30.0;
+        let _ = dim;
+    });
+    let heads = decoders::ValueHeads::new(vec![0.5, 1.5, 2.5, 3.5], vec![5.0, 15.0, 25.0, 35.0]);
+    let r = Registry::with_builtins();
+    for chain in [
+        "[{ top_k = 1 }]",
+        "[{ temperature = 1e-3 }, { top_p = 0.5 }]",
+    ] {
+        for kind in ["beam", "sampling", "pbs"] {
+            let p = r
+                .resolve(
+                    kind,
+                    &table(&format!(
+                        "horizon = 1\nbeam_width = 8\naction_filters = {chain}"
+                    )),
+                )
+                .unwrap();
+            let mut d = r.build(kind, &p).unwrap();
+            for seed in 0..5 {
+                let mut rng = decoders::PlanRng::seed_from_u64(seed);
+                let mut model = ClosedFormModel::new(layout, rule.clone());
+                let (_, diag) = d.plan(&mut model, &heads, &[0], &mut rng).unwrap();
+                assert_eq!(diag.steps[0].effective_beam_width, 1, "{kind} {chain}");
+            }
+        }
+    }
 }
 
 /// A user's decoder: beam search whose parameters add one checked field.

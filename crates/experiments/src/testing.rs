@@ -73,7 +73,6 @@ impl EpisodeRunner for SyntheticRunner {
             raw += r;
             let width = match spec.decoder_kind.as_str() {
                 "pbs" => 4.0 + 2.0 * (t as f64 / n as f64) + rng.random_range(0.0..1.0),
-                "sampling" => num(&spec.params, "samples", 8.0),
                 _ => num(&spec.params, "beam_width", 8.0),
             };
             widths.push(width);
@@ -116,7 +115,7 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// Parameter rules of the synthetic decoder kinds. The keys they share with the real decoders
-/// (`beam_width`, `samples`, `delta`, `alpha`, `backend`) follow the decoders registry's rules,
+/// (`beam_width`, `delta`, `alpha`, `backend`) follow the decoders registry's rules,
 /// so a table is accepted here exactly when the registry accepts it (the root package's
 /// `tests/synthetic_validator.rs` compares the two); [`SYNTHETIC_ONLY_KEYS`] are the
 /// workload's own knobs, which no real decoder has.
@@ -143,13 +142,13 @@ impl SyntheticDecoders {
                 "delay_ms",
                 "fail",
             ],
-            _ => &["samples", "delay_ms", "fail"],
+            _ => &["beam_width", "delay_ms", "fail"],
         }
     }
 }
 
 /// `None` when `v` is a valid value of `key`, else the rule it breaks. The real rules:
-/// `beam_width` and `samples` are integers >= 1 (`usize`, `positive` in the decoders'
+/// `beam_width` is an integer >= 1 (`usize`, `positive` in the decoders'
 /// config), `delta` and `alpha` finite numbers >= 0 (`non_negative` in the decoders' config;
 /// TOML integers are numbers too), `backend` a built-in backend of the decoders' `Registry`.
 fn broken_rule(key: &str, v: &toml::Value) -> Option<String> {
@@ -159,7 +158,7 @@ fn broken_rule(key: &str, v: &toml::Value) -> Option<String> {
         _ => None,
     };
     let (ok, rule) = match key {
-        "beam_width" | "samples" => (
+        "beam_width" => (
             matches!(v.as_integer(), Some(w) if w >= 1),
             "an integer >= 1".to_string(),
         ),
