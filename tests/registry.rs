@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use decoders::config::TtSearchParams;
 use decoders::{BeamSearch, Extension, ParamError, Params, Registry, WithSearch};
-use experiments::testing::SyntheticModels;
+use experiments::synthetic::SyntheticModels;
 use experiments::{ConfigError, Experiment, Validators};
 use pbs::runner::RegistryValidator;
 use portfolio::{NativeBackend, Portfolio, PortfolioProblem, QpBackend, SolveError};
@@ -65,7 +65,7 @@ fn user_registry() -> Registry {
 }
 
 /// A scratch directory with a synthetic HalfCheetah model (`model.json` naming its env, as
-/// `experiments::testing::SyntheticModels` checks) and `config.toml` holding `decoders`.
+/// `experiments::synthetic::SyntheticModels` checks) and `config.toml` holding `decoders`.
 fn config(name: &str, decoders: &str) -> (PathBuf, String) {
     let dir = Path::new(ROOT).join("target/registry-tests").join(name);
     let _ = std::fs::remove_dir_all(&dir);

@@ -1,11 +1,11 @@
-//! The synthetic workload's parameter rules (`experiments::testing::SyntheticDecoders`) against
+//! The synthetic workload's parameter rules (`experiments::synthetic::SyntheticDecoders`) against
 //! the real ones: the decoders registry, which `pbs` resolves configs with (as
 //! `src/runner/validators.rs` does). For every key the synthetic validator knows,
 //! each probe value must be accepted by both or rejected by both; its synthetic-only keys must
 //! be unknown to the registry.
 
 use decoders::Registry;
-use experiments::testing::{SyntheticDecoders, SYNTHETIC_ONLY_KEYS};
+use experiments::synthetic::{SyntheticDecoders, SYNTHETIC_ONLY_KEYS};
 use experiments::DecoderValidator;
 
 /// Probe values: in and out of every rule's range, of every TOML type the rules tell apart.

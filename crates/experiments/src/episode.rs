@@ -86,7 +86,7 @@ pub trait EpisodeObserver {
 }
 
 /// Plays one episode. The binary implements it over env + model + decoder; tests use
-/// [`crate::testing::SyntheticRunner`]. Must be deterministic given the spec (the seed).
+/// [`crate::synthetic::SyntheticRunner`]. Must be deterministic given the spec (the seed).
 pub trait EpisodeRunner: Sync {
     /// Runs `spec`, reporting each step to `observer`.
     fn run_episode(

@@ -57,7 +57,7 @@ pub mod slurm;
 pub mod stats;
 pub mod store;
 pub mod sweep;
-pub mod testing;
+pub mod synthetic;
 pub mod validate;
 
 pub use config::{load, parse, Experiment};

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{scratch, setup, BASE};
-use experiments::testing::validators;
+use experiments::synthetic::validators;
 use experiments::ConfigError;
 
 /// Loads `BASE` with `from` replaced by `to`; returns (message, line, column) of the error.

@@ -79,7 +79,7 @@ fn key_table_lists_exactly_the_schema_keys() {
 }
 
 /// A config that sets every schema key once, each to a value other than its default, for the
-/// real loader and the synthetic workload's validators (`experiments::testing`).
+/// real loader and the synthetic workload's validators (`experiments::synthetic`).
 const EVERY_KEY: &str = r#"name = "every-key"
 output = "out"
 threads = 3
@@ -160,7 +160,7 @@ fn load(text: &str) -> Result<experiments::Experiment, experiments::ConfigError>
     let dir = common::scratch("everykey");
     experiments::load(
         &common::setup(&dir, text),
-        experiments::testing::validators(),
+        experiments::synthetic::validators(),
     )
 }
 

@@ -6,7 +6,7 @@ mod common;
 use std::collections::BTreeSet;
 
 use common::{scratch, setup, BASE};
-use experiments::testing::validators;
+use experiments::synthetic::validators;
 
 fn runs_of(text: &str) -> Vec<experiments::RunSpec> {
     let dir = scratch("expand");

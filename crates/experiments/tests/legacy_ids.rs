@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use common::{scratch, setup, BASE};
 use experiments::plan::{expand, legacy_run_id, RunSpec};
 use experiments::store::{read_all, read_file, record_files, RecordWriter};
-use experiments::testing::{validators, SyntheticRunner};
+use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{EpisodeRecord, Experiment, Progress, RunOptions};
 
 fn quiet() -> RunOptions {

@@ -10,7 +10,7 @@ use common::{scratch, setup, BASE};
 use experiments::record::{EpisodeRecord, Provenance, TimingSummary};
 use experiments::report::{write_report, ReportOptions};
 use experiments::store::RecordWriter;
-use experiments::testing::{validators, SyntheticRunner};
+use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{Diagnostics, Outcome, Progress, RunOptions};
 
 fn record(dataset: &str, decoder: &str, seed: u64, ret: f64) -> EpisodeRecord {

@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{raw_counts, scratch, setup, BASE};
-use experiments::testing::{validators, SyntheticRunner};
+use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{Progress, RunOptions};
 
 fn quiet() -> RunOptions {

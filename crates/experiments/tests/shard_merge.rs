@@ -6,7 +6,7 @@ mod common;
 use std::collections::BTreeSet;
 
 use common::{scratch, setup, BASE};
-use experiments::testing::{validators, SyntheticRunner};
+use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{Progress, RunOptions, Shard};
 
 fn opts(shard: Option<Shard>) -> RunOptions {

@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{raw_counts, scratch, setup, BASE};
-use experiments::testing::validators;
+use experiments::synthetic::validators;
 
 /// The daemons, ended by PID when the test ends (pass or fail).
 struct Cluster {

@@ -20,8 +20,8 @@ mod d4rl;
 mod env;
 mod error;
 mod id;
-mod model;
 mod mujoco_env;
+mod mujoco_model;
 mod noise;
 mod reward;
 mod spec;
@@ -30,7 +30,7 @@ pub use d4rl::{d4rl_normalized_score, d4rl_reference, D4rlReference};
 pub use env::{Env, EnvSpec, Step, StepOutcome};
 pub use error::EnvError;
 pub use id::{EnvFamily, EnvId, EnvVersion};
-pub use model::{
+pub use mujoco_env::LocomotionEnv;
+pub use mujoco_model::{
     assets_dir_from_env, make_env, EnvFactory, ASSETS_ENV_VAR, DEFAULT_MAX_EPISODE_STEPS,
 };
-pub use mujoco_env::LocomotionEnv;

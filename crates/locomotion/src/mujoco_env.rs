@@ -8,7 +8,7 @@ use mujoco_rs::prelude::{MjData, MjModel};
 
 use crate::env::{Env, EnvSpec, Step, StepOutcome};
 use crate::error::EnvError;
-use crate::model::TaskModel;
+use crate::mujoco_model::TaskModel;
 use crate::noise::noisy_initial_state;
 use crate::reward::{control_cost_f32, control_cost_f64};
 

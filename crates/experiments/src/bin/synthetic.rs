@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use experiments::report::{write_report, ReportOptions};
 use experiments::slurm::{slurm_script, write_slurm_script, SlurmOptions};
-use experiments::testing::{validators, SyntheticRunner};
+use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{Progress, RunOptions, Shard};
 
 fn main() -> ExitCode {

@@ -6,13 +6,14 @@
 //! sample the same token), so duplicates are never computed twice and `reorder` copies nothing;
 //! the cache is gathered lazily, only when the next step needs a different set of slots.
 
-mod env;
+mod advance;
 mod files;
 mod graph;
 mod kv;
 mod prefix_tree;
 mod refill;
 mod run;
+mod runtime_env;
 mod uncached;
 mod version;
 pub use version::runtime_version;
@@ -27,7 +28,6 @@ use kv::{KvCache, KvDims};
 use ndarray::Array2;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -109,7 +109,7 @@ impl std::fmt::Debug for OnnxModel {
 }
 
 fn session(bytes: &[u8], path: &Path, options: &OnnxOptions) -> Result<Session, ModelError> {
-    let env = env::environment()?;
+    let env = runtime_env::environment()?;
     let fail =
         |e: &dyn std::fmt::Display| load_err(path, format!("ONNX Runtime rejected the graph: {e}"));
     Session::builder(env)
@@ -519,170 +519,4 @@ fn check_parents(parents: &[usize], rows: usize) -> Result<(), ModelError> {
         )));
     }
     Ok(())
-}
-
-impl OnnxModel {
-    /// `step`, optionally followed by keeping rows `keep`: only the kept rows are computed.
-    fn advance(&mut self, tokens: &[Token], keep: Option<&[usize]>) -> Result<Logits, ModelError> {
-        let called = Instant::now();
-        let before = self.timings.runtime;
-        let rows = self.rows();
-        let beams = self
-            .beams
-            .as_mut()
-            .ok_or_else(|| ModelError::InvalidCall("step before begin".into()))?;
-        if tokens.len() != rows {
-            return Err(ModelError::InvalidCall(format!(
-                "step got {} tokens for {rows} rows",
-                tokens.len()
-            )));
-        }
-        let max = self.meta.vocab_size as Token;
-        if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
-            return Err(ModelError::TokenOutOfRange { row, token, max });
-        }
-        if let Some(keep) = keep {
-            check_parents(keep, rows)?;
-        }
-        let all: Vec<usize>;
-        let picks: &[usize] = match keep {
-            Some(k) => k,
-            None => {
-                all = (0..rows).collect();
-                &all
-            }
-        };
-        let rows = picks.len();
-        self.timings.requested_rows += rows as u64;
-
-        // Distinct (parent slot, token) pairs become the new slots.
-        let mut parents = Vec::with_capacity(rows);
-        let mut new_tokens = Vec::with_capacity(rows);
-        let mut row_slot = Vec::with_capacity(rows);
-        if self.options.deduplicate {
-            let mut seen: HashMap<(usize, Token), usize> = HashMap::with_capacity(rows);
-            for &r in picks {
-                let key = (beams.row_slot[r], tokens[r]);
-                let next = parents.len();
-                let slot = *seen.entry(key).or_insert(next);
-                if slot == next {
-                    parents.push(key.0);
-                    new_tokens.push(key.1);
-                }
-                row_slot.push(slot);
-            }
-        } else {
-            parents.extend(picks.iter().map(|&r| beams.row_slot[r]));
-            new_tokens.extend(picks.iter().map(|&r| tokens[r]));
-            row_slot.extend(0..rows);
-        }
-        let cache = beams.cache.take().ok_or_else(|| {
-            ModelError::InvalidCall("the previous call failed; call begin again".into())
-        })?;
-        // Usually every slot continues with one token: extend the histories in place.
-        let in_place = parents.len() == beams.slot_hist.len()
-            && parents.iter().enumerate().all(|(i, &p)| i == p);
-        let mut hist: Vec<Vec<Token>> = if in_place {
-            let mut h = std::mem::take(&mut beams.slot_hist);
-            for (h, &t) in h.iter_mut().zip(&new_tokens) {
-                h.push(t);
-            }
-            h
-        } else {
-            parents
-                .iter()
-                .zip(&new_tokens)
-                .map(|(&p, &t)| {
-                    let old = &beams.slot_hist[p];
-                    let mut h = Vec::with_capacity(old.len() + 1);
-                    h.extend_from_slice(old);
-                    h.push(t);
-                    h
-                })
-                .collect()
-        };
-        let len = hist[0].len();
-        let start = window_start(len, beams.max_window, self.meta.transition_dim);
-        let vocab = self.meta.vocab_size;
-        let computed = if start == beams.start {
-            let identity =
-                parents.len() == cache.slots && parents.iter().enumerate().all(|(i, &p)| i == p);
-            let cache = if identity {
-                Ok(cache)
-            } else {
-                cache.gather(self.dims, &parents)
-            };
-            cache.and_then(|c| {
-                run::decode(
-                    &mut self.decode,
-                    &mut self.timings,
-                    self.dims,
-                    vocab,
-                    c,
-                    &new_tokens,
-                )
-            })
-        } else {
-            drop(cache);
-            if self.options.deduplicate {
-                // Different parents can still have reached the same history.
-                let mut seen: HashMap<&[Token], usize> = HashMap::with_capacity(hist.len());
-                let mut remap = Vec::with_capacity(hist.len());
-                let mut keep = Vec::with_capacity(hist.len());
-                for (i, h) in hist.iter().enumerate() {
-                    let next = keep.len();
-                    let slot = *seen.entry(&h[..]).or_insert(next);
-                    if slot == next {
-                        keep.push(i);
-                    }
-                    remap.push(slot);
-                }
-                if keep.len() < hist.len() {
-                    for s in row_slot.iter_mut() {
-                        *s = remap[*s];
-                    }
-                    let mut taken: Vec<Option<Vec<Token>>> = hist.into_iter().map(Some).collect();
-                    hist = keep
-                        .iter()
-                        .map(|&i| taken[i].take().expect("kept once"))
-                        .collect();
-                }
-            }
-            let windows: Vec<&[Token]> = hist.iter().map(|h| &h[start..]).collect();
-            let mut runner = refill::Runner {
-                prefill: &mut self.prefill,
-                decode: &mut self.decode,
-                extend: self.extend.as_mut().filter(|_| self.options.extend),
-                timings: &mut self.timings,
-                dims: self.dims,
-                vocab,
-            };
-            refill::refill(&mut runner, self.options.refill, &windows, beams.max_window)
-        };
-        let (logits, cache) = match computed {
-            Ok(x) => x,
-            Err(e) => {
-                self.beams = None;
-                return Err(e);
-            }
-        };
-        if let Err(e) = check_finite(&logits) {
-            self.beams = None;
-            // Report the first batch row that holds the offending slot.
-            return Err(match e {
-                ModelError::NonFiniteLogits { row: slot, column } => ModelError::NonFiniteLogits {
-                    row: row_slot.iter().position(|&s| s == slot).unwrap_or(slot),
-                    column,
-                },
-                other => other,
-            });
-        }
-        let out = expand(&logits, &row_slot);
-        beams.start = start;
-        beams.slot_hist = hist;
-        beams.row_slot = row_slot;
-        beams.cache = Some(cache);
-        self.finish(called, before);
-        Ok(out)
-    }
 }
