@@ -11,15 +11,17 @@ use experiments::validate::{DecoderValidator, EnvModelChecker, ModelInfo, ParamE
 
 const DOC: &str = include_str!("../../../docs/config-reference.md");
 
-/// Accepts the decoders' registered kinds with any params: their parameters are documented
+/// Accepts the built-in registry's decoder kinds with any params: their parameters are documented
 /// (and checked) by the decoders crate, not by this reference.
 struct AnyParams;
 
 impl DecoderValidator for AnyParams {
     fn kinds(&self) -> Vec<String> {
-        ["beam", "diverse_beam", "sampling", "pbs"]
+        decoders::Registry::with_builtins()
+            .decoder_kinds()
+            .into_iter()
             .map(String::from)
-            .to_vec()
+            .collect()
     }
     fn resolve(&self, _: &str, params: &toml::Table) -> Result<toml::Table, ParamError> {
         Ok(params.clone())
