@@ -13,6 +13,7 @@ mod report;
 mod run;
 mod slurm;
 mod toy;
+mod verify;
 
 use clap::{Parser, Subcommand};
 
@@ -39,6 +40,8 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Solve the paper's three-candidate portfolio example with every QP backend.
     Toy(toy::ToyArgs),
+    /// Replay every record's actions in Gymnasium and check returns and lengths bit for bit.
+    Verify(verify::VerifyArgs),
 }
 
 /// The whole command line: logs to stderr (`RUST_LOG`, default `warn`), parses the process's
@@ -84,5 +87,6 @@ pub fn run(cli: Cli, registry: &Registry) -> anyhow::Result<()> {
         Command::Slurm(args) => slurm::run(args, registry),
         Command::Merge(args) => merge::run(args),
         Command::Toy(args) => toy::run(args, registry),
+        Command::Verify(args) => verify::run(args),
     }
 }

@@ -4,7 +4,7 @@
 use std::time::{Duration, Instant};
 
 use decoders::{PlanDiagnostics, PlanRng, Planner, PlannerConfig, Registry};
-use experiments::{EpisodeObserver, EpisodeResult, Outcome, RunError, RunSpec, StepReport};
+use experiments::{EpisodeObserver, EpisodeResult, Outcome, Replay, RunError, RunSpec, StepReport};
 use locomotion::{d4rl_normalized_score, EnvId, StepOutcome};
 use rand::SeedableRng;
 use tt_model::Discretizer;
@@ -35,6 +35,11 @@ pub(super) fn play(
     .map_err(|e| RunError::new(e.to_string()))?;
     let mut rng = PlanRng::seed_from_u64(spec.seed);
     let mut obs = env.reset(spec.seed);
+    let mut replay = Replay {
+        qpos: env.qpos().to_vec(),
+        qvel: env.qvel().to_vec(),
+        actions: Vec::new(),
+    };
     let mut diag = EpisodeMetrics::default();
     let (mut raw_return, mut length) = (0.0, 0u64);
     let mut outcome = Outcome::TimeLimit;
@@ -49,6 +54,7 @@ pub(super) fn play(
             .step(&action)
             .map_err(|e| RunError::new(format!("step {length}: env: {e}")))?;
         let env_time = env_start.elapsed();
+        replay.actions.push(action.clone());
         diag.add(planner.decoder(), &plan);
         length += 1;
         // A diverged step's reward is NaN by contract: the return counts the steps before it.
@@ -90,6 +96,7 @@ pub(super) fn play(
         outcome,
         diagnostics,
         series,
+        replay: Some(replay),
     })
 }
 

@@ -34,6 +34,7 @@ impl Decoder for BeamSearch {
     fn score(
         &mut self,
         c: &Candidates<'_>,
+        _: &mut PlanRng,
         _: &mut StepDiagnostics,
     ) -> Result<Vec<f64>, DecodeError> {
         Ok(c.returns.to_vec())

@@ -44,7 +44,9 @@ pub struct Candidates<'a> {
     pub config: &'a SearchConfig,
     /// The token layout.
     pub layout: Layout,
-    /// Beam slot (in the previous step's kept beams) each candidate extends.
+    /// Beam slot (in the previous step's kept beams) each candidate extends. At step 0 every
+    /// beam is a copy of the prefix (TT's `x.repeat(beam_width, 1)`), so candidates of
+    /// different parents can be the same sequence there.
     pub parents: &'a [usize],
     /// Number of beams the candidates were expanded from.
     pub beams: usize,
@@ -169,10 +171,13 @@ pub trait Decoder: Send + std::fmt::Debug {
     }
 
     /// Score: one weight per candidate (higher is better for rank-based pruning, a
-    /// probability for sampling-based pruning).
+    /// probability for sampling-based pruning). `rng` is the plan's generator, for scores that
+    /// are themselves random (stochastic beam search's Gumbel perturbations); the built-in
+    /// decoders draw nothing here.
     fn score(
         &mut self,
         candidates: &Candidates<'_>,
+        rng: &mut PlanRng,
         diag: &mut StepDiagnostics,
     ) -> Result<Vec<f64>, DecodeError>;
 

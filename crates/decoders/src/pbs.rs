@@ -260,6 +260,7 @@ impl Decoder for Pbs {
     fn score(
         &mut self,
         c: &Candidates<'_>,
+        _: &mut PlanRng,
         diag: &mut StepDiagnostics,
     ) -> Result<Vec<f64>, DecodeError> {
         let n = c.len();

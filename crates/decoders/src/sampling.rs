@@ -163,6 +163,7 @@ impl Decoder for Sampling {
     fn score(
         &mut self,
         c: &Candidates<'_>,
+        _: &mut PlanRng,
         _: &mut StepDiagnostics,
     ) -> Result<Vec<f64>, DecodeError> {
         Ok(c.returns.to_vec())

@@ -417,7 +417,7 @@ impl<'m> Search<'m> {
             ..Default::default()
         };
         let score_start = Instant::now();
-        let scores = decoder.score(&candidates, &mut diag)?;
+        let scores = decoder.score(&candidates, rng, &mut diag)?;
         if scores.len() != n {
             return Err(self.contract(format!(
                 "score returned {} values for {n} candidates",

@@ -31,6 +31,7 @@ fn record(i: usize) -> EpisodeRecord {
         diagnostics: Diagnostics::default(),
         // A full episode's per-step series, as real records carry.
         series: BTreeMap::from([("effective_beam_width".to_string(), vec![17.25; 1000])]),
+        replay: None,
         timing: TimingSummary::default(),
         provenance: Provenance {
             commit: "0123456789abcdef".into(),

@@ -67,6 +67,20 @@ pub struct EpisodeResult {
     pub diagnostics: Diagnostics,
     /// Per-step series kept for plots, e.g. `effective_beam_width`.
     pub series: BTreeMap<String, Vec<f64>>,
+    /// What replays the episode in another simulator (absent where a runner has no simulator).
+    pub replay: Option<Replay>,
+}
+
+/// The episode as an independent simulator replays it: the state after the seeded reset and
+/// every executed action, as exact `f64` (JSON's shortest round-trip form).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Replay {
+    /// Generalised positions after the reset.
+    pub qpos: Vec<f64>,
+    /// Generalised velocities after the reset.
+    pub qvel: Vec<f64>,
+    /// The action executed at each step, in order.
+    pub actions: Vec<Vec<f64>>,
 }
 
 /// One environment step as reported to the observer: its reward and where the time went.

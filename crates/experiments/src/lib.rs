@@ -63,7 +63,7 @@ pub mod validate;
 pub use config::{load, parse, Experiment};
 pub use episode::{
     Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, RecordedSolverEvent,
-    StepReport,
+    Replay, StepReport,
 };
 pub use error::{ConfigError, ExperimentError, RunError, StoreError};
 pub use plan::{expand, RunSpec};

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::episode::{Diagnostics, EpisodeObserver, Outcome, StepReport};
+use crate::episode::{Diagnostics, EpisodeObserver, Outcome, Replay, StepReport};
 
 /// Summary of per-step wall times; excluded from determinism comparisons.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -77,6 +77,10 @@ pub struct EpisodeRecord {
     pub diagnostics: Diagnostics,
     /// Per-step series (e.g. `effective_beam_width`).
     pub series: BTreeMap<String, Vec<f64>>,
+    /// Start state and executed actions, for `pbs verify` (absent in records made before they
+    /// were kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replay: Option<Replay>,
     /// Timings (the only part allowed to differ between identical runs).
     pub timing: TimingSummary,
     /// Provenance.

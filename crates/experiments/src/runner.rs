@@ -148,6 +148,7 @@ pub fn run(
                             outcome: result.outcome,
                             diagnostics: result.diagnostics,
                             series: result.series,
+                            replay: result.replay,
                             timing,
                             provenance: Provenance {
                                 commit: commit.clone(),

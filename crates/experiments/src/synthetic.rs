@@ -99,6 +99,7 @@ impl EpisodeRunner for SyntheticRunner {
                 ..Diagnostics::default()
             },
             series: BTreeMap::from([("effective_beam_width".to_string(), widths)]),
+            replay: None,
         })
     }
 

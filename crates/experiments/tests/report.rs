@@ -32,6 +32,7 @@ fn record(dataset: &str, decoder: &str, seed: u64, ret: f64) -> EpisodeRecord {
         outcome: Outcome::TimeLimit,
         diagnostics: Diagnostics::default(),
         series: BTreeMap::new(),
+        replay: None,
         timing: TimingSummary::default(),
         provenance: Provenance {
             commit: "c".into(),

@@ -1,0 +1,83 @@
+"""The replay check against Gymnasium itself: a record made by stepping Gymnasium passes, and a
+changed reward, length, ending or return is reported with its run and step."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from replay.verify import verify
+
+
+def make_record(run_id="r0", steps=12, env_id="Hopper-v5", limit=1000, seed=3):
+    """An episode played in Gymnasium from a seeded reset, as a record holds it."""
+    env = gym.make(env_id, max_episode_steps=limit, disable_env_checker=True)
+    env.reset(seed=seed)
+    qpos, qvel = env.unwrapped.data.qpos.copy(), env.unwrapped.data.qvel.copy()
+    rng = np.random.default_rng(seed)
+    actions, rewards, outcome = [], [], "time_limit"
+    for _ in range(steps):
+        a = rng.uniform(-0.3, 0.3, env.action_space.shape)
+        _, r, term, trunc, _ = env.step(a)
+        actions.append(a.tolist())
+        rewards.append(float(r))
+        if term or trunc:
+            outcome = "terminated" if term else "time_limit"
+            break
+    total = 0.0
+    for r in rewards:
+        total += r
+    return {
+        "run_id": run_id, "env": env_id, "episode_length": limit, "length": len(actions),
+        "outcome": outcome, "raw_return": total, "series": {"reward": rewards},
+        "replay": {"qpos": qpos.tolist(), "qvel": qvel.tolist(), "actions": actions},
+    }
+
+
+def write(tmp_path, *recs):
+    (tmp_path / "records").mkdir(exist_ok=True)
+    with open(tmp_path / "records" / "a.jsonl", "w") as f:
+        for r in recs:
+            f.write(json.dumps(r) + "\n")
+    return tmp_path
+
+
+def test_a_gymnasium_episode_verifies(tmp_path):
+    out = verify([write(tmp_path, make_record(), make_record("r1", env_id="HalfCheetah-v5"))])
+    assert out.verified == ["r0", "r1"] and not out.mismatches
+
+
+def test_a_changed_reward_names_the_run_and_step(tmp_path):
+    rec = make_record()
+    rec["series"]["reward"][5] += 1e-12
+    out = verify([write(tmp_path, rec)])
+    assert len(out.mismatches) == 1
+    assert "run r0" in out.mismatches[0] and "step 5: reward" in out.mismatches[0]
+
+
+def test_a_changed_return_length_or_ending_is_a_mismatch(tmp_path):
+    for change in ("raw_return", "length", "outcome"):
+        rec = make_record()
+        rec[change] = {"raw_return": rec["raw_return"] + 1e-9, "length": rec["length"] + 1,
+                       "outcome": "terminated"}[change]
+        out = verify([write(tmp_path, rec)])
+        assert len(out.mismatches) == 1, change
+
+
+def test_a_time_limit_is_replayed_as_one(tmp_path):
+    rec = make_record(env_id="HalfCheetah-v5", limit=8, steps=20)
+    assert rec["length"] == 8 and rec["outcome"] == "time_limit"
+    assert verify([write(tmp_path, rec)]).verified == ["r0"]
+
+
+def test_records_without_actions_are_unverifiable_not_failures(tmp_path):
+    old = make_record("old")
+    del old["replay"]
+    out = verify([write(tmp_path, old, make_record())])
+    assert out.unverifiable == ["old"] and out.verified == ["r0"] and not out.mismatches
+
+
+def test_an_empty_directory_is_an_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        verify([tmp_path])
