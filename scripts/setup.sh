@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-time, idempotent set-up of everything the workspace needs, from the package registries only:
-#   - Debian packages (cmake for OSQP's C build),
+#   - Debian packages (cmake for OSQP's C build; Mesa's EGL for `pbs render`'s offscreen
+#     MuJoCo renderer),
 #   - a project-local Python environment (.venv) with the pinned wheels that carry MuJoCo and
 #     ONNX Runtime, Gymnasium (the environments' reference and model XML files), PyTorch (training,
 #     export and the reference side of the model tests),
@@ -16,6 +17,9 @@ log() { printf '[setup] %s\n' "$*" >&2; }
 need_apt=()
 command -v cmake >/dev/null 2>&1 || need_apt+=(cmake)
 command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
+for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
+done
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing Debian packages: ${need_apt[*]}"
   export DEBIAN_FRONTEND=noninteractive

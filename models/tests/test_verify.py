@@ -81,3 +81,27 @@ def test_records_without_actions_are_unverifiable_not_failures(tmp_path):
 def test_an_empty_directory_is_an_error(tmp_path):
     with pytest.raises(FileNotFoundError):
         verify([tmp_path])
+
+
+def test_render_draws_the_replayed_episode(tmp_path):
+    """The GIF has a frame per `every` steps plus the start, and the body moves between them."""
+    from PIL import Image
+
+    from replay.render import frames, write_gif
+
+    rec = make_record(env_id="HalfCheetah-v5", steps=12)
+    images = frames(rec, every=4, size=64)
+    assert len(images) == 1 + 12 // 4
+    assert images[0].shape == (64, 64, 3)
+    assert any((images[0] != im).any() for im in images[1:])
+    write_gif(images, tmp_path / "a.gif", fps=10)
+    assert Image.open(tmp_path / "a.gif").n_frames == len(images)
+
+
+def test_render_refuses_a_record_without_replay():
+    from replay.render import frames
+
+    rec = make_record()
+    del rec["replay"]
+    with pytest.raises(ValueError, match="no replay"):
+        frames(rec, every=4, size=64)

@@ -9,6 +9,8 @@ use decoders::Registry;
 
 mod load;
 mod merge;
+mod python;
+mod render;
 mod report;
 mod run;
 mod slurm;
@@ -42,6 +44,8 @@ enum Command {
     Toy(toy::ToyArgs),
     /// Replay every record's actions in Gymnasium and check returns and lengths bit for bit.
     Verify(verify::VerifyArgs),
+    /// Render a recorded episode as an animated GIF (MuJoCo's offscreen renderer).
+    Render(render::RenderArgs),
 }
 
 /// The whole command line: logs to stderr (`RUST_LOG`, default `warn`), parses the process's
@@ -88,5 +92,6 @@ pub fn run(cli: Cli, registry: &Registry) -> anyhow::Result<()> {
         Command::Merge(args) => merge::run(args),
         Command::Toy(args) => toy::run(args, registry),
         Command::Verify(args) => verify::run(args),
+        Command::Render(args) => render::run(args),
     }
 }
