@@ -70,28 +70,35 @@ pub(crate) fn check_name(
     Ok(())
 }
 
-pub(crate) fn seeds(loc: &Locator, raw: &RawSeeds) -> Result<Vec<u64>, ConfigError> {
+/// The seeds written at `key` (`seeds`, or a decoder's `decoder[i].seeds`).
+pub(crate) fn seeds(loc: &Locator, key: &str, raw: &RawSeeds) -> Result<Vec<u64>, ConfigError> {
     let seeds: Vec<u64> = match raw {
         RawSeeds::List(list) => {
             let mut out = Vec::with_capacity(list.len());
             for (i, &s) in list.iter().enumerate() {
-                out.push(in_range(loc, &format!("seeds[{i}]"), s, 0, i64::MAX)? as u64);
+                out.push(in_range(loc, &format!("{key}[{i}]"), s, 0, i64::MAX)? as u64);
             }
             out
         }
         RawSeeds::Range { start, count } => {
-            let start = in_range(loc, "seeds.start", *start, 0, i64::MAX - MAX_SEEDS)? as u64;
-            let count = in_range(loc, "seeds.count", *count, 1, MAX_SEEDS)? as u64;
+            let start = in_range(
+                loc,
+                &format!("{key}.start"),
+                *start,
+                0,
+                i64::MAX - MAX_SEEDS,
+            )? as u64;
+            let count = in_range(loc, &format!("{key}.count"), *count, 1, MAX_SEEDS)? as u64;
             (start..start + count).collect()
         }
     };
     if seeds.is_empty() {
-        return Err(loc.at("seeds", "`seeds` is empty: give at least one seed"));
+        return Err(loc.at(key, format!("`{key}` is empty: give at least one seed")));
     }
     let mut seen = BTreeSet::new();
     for (i, s) in seeds.iter().enumerate() {
         if !seen.insert(*s) {
-            return Err(loc.at(&format!("seeds[{i}]"), format!("seed {s} is listed twice")));
+            return Err(loc.at(&format!("{key}[{i}]"), format!("seed {s} is listed twice")));
         }
     }
     Ok(seeds)
@@ -191,10 +198,16 @@ pub(crate) fn decoders(
                 ),
             ));
         }
+        let own_seeds = d
+            .seeds
+            .as_ref()
+            .map(|raw| seeds(loc, &format!("decoder[{i}].seeds"), raw))
+            .transpose()?;
         out.push(DecoderEntry {
             name: d.name.clone(),
             kind: d.kind.clone(),
             params: d.params.clone(),
+            seeds: own_seeds,
         });
     }
     Ok(out)

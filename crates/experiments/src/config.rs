@@ -50,6 +50,9 @@ pub struct DecoderEntry {
     pub kind: String,
     /// Its parameters, validated by the decoders' registry after sweeps are applied.
     pub params: toml::Table,
+    /// The seeds of this entry's runs, where it has its own (`decoder.seeds`); `None` = the
+    /// experiment's `seeds`.
+    pub seeds: Option<Vec<u64>>,
 }
 
 /// How reports test decoders against the baseline.
@@ -244,7 +247,7 @@ pub fn parse(
         1,
         MAX_EPISODE_LENGTH,
     )? as u64;
-    let seeds = seeds(&loc, &raw.seeds)?;
+    let seeds = seeds(&loc, "seeds", &raw.seeds)?;
     let mut envs = envs(&loc, &raw, &base, validators)?;
     let decoders = decoders(&loc, &raw, validators)?;
     let sweeps = parse_sweeps(&loc, &raw.sweep, &decoders)?;

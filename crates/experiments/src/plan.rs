@@ -48,7 +48,7 @@ pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
         for (entry, variants) in exp.decoders.iter().zip(&exp.variants) {
             for variant in variants {
                 let written = env.resolve(&entry.name, &variant.params);
-                for &seed in &exp.seeds {
+                for &seed in entry.seeds.as_ref().unwrap_or(&exp.seeds) {
                     let mut spec = RunSpec {
                         run_id: String::new(),
                         legacy_run_id: String::new(),

@@ -82,12 +82,11 @@ pub fn run(
     let done = read_all(&exp.output)?;
     let mut pending: Vec<&RunSpec> = mine.iter().filter(|r| !is_done(&done, r)).collect();
     // Seed-major: every env x decoder cell gains its next seed before any cell gains two, so an
-    // experiment stopped part-way (a session ending, a killed job) leaves balanced cells.
+    // experiment stopped part-way (a session ending, a killed job) leaves balanced cells. Seeds
+    // only some decoders have (`decoder.seeds`) come after the experiment's, in order.
     let seed_rank = |seed: u64| {
-        exp.seeds
-            .iter()
-            .position(|&s| s == seed)
-            .unwrap_or(usize::MAX)
+        let listed = exp.seeds.iter().position(|&s| s == seed);
+        (listed.unwrap_or(usize::MAX), seed)
     };
     pending.sort_by_key(|r| seed_rank(r.seed));
     let skipped = mine.len() - pending.len();

@@ -49,6 +49,8 @@ pub(crate) struct RawDecoder {
     pub kind: String,
     #[serde(default)]
     pub params: toml::Table,
+    #[serde(default)]
+    pub seeds: Option<RawSeeds>,
 }
 
 /// The `[report]` table.
@@ -148,6 +150,9 @@ pub const SCHEMA_KEYS: &[&str] = &[
     "decoder.name",
     "decoder.kind",
     "decoder.params",
+    "decoder.seeds",
+    "decoder.seeds.start",
+    "decoder.seeds.count",
     "sweep",
     "report",
     "report.baseline",

@@ -98,11 +98,13 @@ params = { beam = { beam_width = 8 } }
 name = "beam"
 kind = "beam"
 params = { beam_width = 4 }
+seeds = { start = 5, count = 4 }
 
 [[decoder]]
 name = "pbs"
 kind = "pbs"
 params = { beam_width = 4, delta = 1.0, alpha = 0.5, backend = "native" }
+seeds = { start = 5, count = 3 }
 
 [sweep]
 pbs.delta = [0.5, 2.0]
@@ -200,6 +202,7 @@ fn schema_keys_are_accepted_by_the_parser() {
         .collect();
     assert_eq!(kinds, [("beam", "beam"), ("pbs", "pbs")]);
     assert_eq!(exp.decoders[1].params["backend"].as_str(), Some("native"));
+    assert_eq!(exp.decoders[0].seeds, Some(vec![5, 6, 7, 8]));
     assert_eq!(exp.variants[1].len(), 2, "the sweep's two deltas");
     let r = &exp.report;
     assert_eq!(r.baseline.as_deref(), Some("pbs"));

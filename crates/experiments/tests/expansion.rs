@@ -155,3 +155,43 @@ fn env_params_override_one_decoder_in_one_env_only() {
     let over: BTreeSet<String> = runs.into_iter().map(|r| r.run_id).collect();
     assert_eq!(plain.difference(&over).count(), 3, "Hopper beam x 3 seeds");
 }
+
+/// A decoder entry's own `seeds` replace the experiment's for that entry only (Table 1's 30
+/// seeds for beam search and PBS, 10 for the others), and its runs keep their ids: a run is
+/// the same run whichever seed list named it.
+#[test]
+fn a_decoder_can_have_its_own_seeds() {
+    let own = BASE.replace(
+        "params = { beam_width = 4 }",
+        "params = { beam_width = 4 }\nseeds = { start = 0, count = 5 }",
+    );
+    let runs = runs_of(&own);
+    let beam: BTreeSet<u64> = runs
+        .iter()
+        .filter(|r| r.decoder == "beam")
+        .map(|r| r.seed)
+        .collect();
+    assert_eq!(beam, (0..5).collect());
+    assert!(runs
+        .iter()
+        .filter(|r| r.decoder == "pbs")
+        .all(|r| r.seed < 3));
+    assert_eq!(runs.len(), 2 * (5 + 6 * 3));
+    let base: BTreeSet<String> = runs_of(BASE).into_iter().map(|r| r.run_id).collect();
+    let with: BTreeSet<String> = runs.into_iter().map(|r| r.run_id).collect();
+    assert!(base.is_subset(&with));
+}
+
+#[test]
+fn a_decoders_bad_seeds_are_named_at_their_position() {
+    let dir = scratch("expand");
+    let bad = BASE.replace(
+        "params = { beam_width = 4 }",
+        "params = { beam_width = 4 }\nseeds = [1, 1]",
+    );
+    let e = experiments::load(&setup(&dir, &bad), validators())
+        .unwrap_err()
+        .to_string();
+    // Line 21 of the config, column 13: the second `1` of `seeds = [1, 1]`.
+    assert!(e.contains(":21:13: seed 1 is listed twice"), "{e}");
+}

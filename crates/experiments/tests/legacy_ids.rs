@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use common::{scratch, setup, BASE};
-use experiments::plan::{expand, legacy_run_id, RunSpec};
+use experiments::plan::{expand, legacy_run_id, run_id, RunSpec};
 use experiments::store::{read_all, read_file, record_files, RecordWriter};
 use experiments::synthetic::{validators, SyntheticRunner};
 use experiments::{EpisodeRecord, Experiment, Progress, RunOptions};
@@ -57,14 +57,17 @@ fn legacy_ids_reproduce_the_committed_records() {
     // (their params are as written in the configs). One known exception: the PBS records of
     // results/action-filter/records/paper.jsonl were copied with `jq` (see
     // experiments/action-filter.toml), which rewrote `delta = 1.0` as `1`; their ids hash the
-    // float they were played with.
+    // float they were played with. Records made since ids hash the resolved params (their
+    // `params` are resolved) carry current ids, checked as such.
     let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../results");
     let (mut checked, mut rewritten) = (0, Vec::new());
     for dir in std::fs::read_dir(&results).unwrap() {
         for file in record_files(&dir.unwrap().path()).unwrap() {
             for r in read_file(&file).unwrap() {
                 checked += 1;
-                if legacy_run_id(&spec_of(&r), &r.params) == r.run_id {
+                if legacy_run_id(&spec_of(&r), &r.params) == r.run_id
+                    || run_id(&spec_of(&r)) == r.run_id
+                {
                     continue;
                 }
                 let id = legacy_run_id(&spec_of(&r), &float_weights(&r.params));
