@@ -20,6 +20,12 @@ pub struct RunArgs {
     /// one row's seeds first.
     #[arg(long = "dataset", value_name = "LABEL")]
     datasets: Vec<String>,
+    /// Run only this decoder entry (a `decoder.name`; repeat for several), e.g. one stage.
+    #[arg(long = "decoder", value_name = "NAME")]
+    decoders: Vec<String>,
+    /// Run only each decoder entry's first N seeds (e.g. 10 of its 30 first).
+    #[arg(long, value_name = "N")]
+    max_seeds: Option<usize>,
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
     threads: Option<std::num::NonZeroUsize>,
@@ -40,6 +46,12 @@ pub struct DryRunArgs {
     /// List only this dataset row (repeatable).
     #[arg(long = "dataset", value_name = "LABEL")]
     datasets: Vec<String>,
+    /// List only this decoder entry (repeatable).
+    #[arg(long = "decoder", value_name = "NAME")]
+    decoders: Vec<String>,
+    /// List only each decoder entry's first N seeds.
+    #[arg(long, value_name = "N")]
+    max_seeds: Option<usize>,
 }
 
 /// Validates the config, then runs every unfinished episode and prints what was done.
@@ -61,6 +73,8 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
             threads: Some(threads),
             progress: Progress::Auto,
             datasets: args.datasets,
+            decoders: args.decoders,
+            max_seeds: args.max_seeds,
         },
     )
     .with_context(|| format!("running {}", args.config.display()))?;
@@ -86,7 +100,15 @@ pub fn dry_run(args: DryRunArgs, registry: &Registry) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config, registry)?;
     print!(
         "{}",
-        experiments::dry_run(&exp, args.shard, &args.datasets)?
+        experiments::runner::dry_run_selected(
+            &exp,
+            args.shard,
+            &experiments::runner::Selection {
+                datasets: &args.datasets,
+                decoders: &args.decoders,
+                max_seeds: args.max_seeds,
+            }
+        )?
     );
     Ok(())
 }

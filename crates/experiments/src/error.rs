@@ -132,6 +132,16 @@ pub enum ExperimentError {
         /// The experiment's dataset labels, comma-separated.
         known: String,
     },
+    /// `--decoder` named an entry the experiment does not have.
+    #[error("{config}: no [[decoder]] is named {given:?}; its decoders: {known}")]
+    UnknownDecoder {
+        /// The experiment file.
+        config: PathBuf,
+        /// The name given.
+        given: String,
+        /// The experiment's decoder names, comma-separated.
+        known: String,
+    },
     /// Writing an output file (manifest, report, script) failed.
     #[error("cannot write {path}: {source}")]
     Write {

@@ -40,6 +40,10 @@ pub struct RunOptions {
     /// Only runs of these dataset rows (`env.dataset` labels); empty = every row. The manifest
     /// still describes the whole experiment.
     pub datasets: Vec<String>,
+    /// Only runs of these decoder entries (`decoder.name`s); empty = every entry.
+    pub decoders: Vec<String>,
+    /// Only each decoder entry's first this many seeds (e.g. a stage of 10 of 30); `None` = all.
+    pub max_seeds: Option<usize>,
     /// Progress bars.
     pub progress: Progress,
 }
@@ -64,6 +68,12 @@ pub fn run(
     options: &RunOptions,
 ) -> Result<RunSummary, ExperimentError> {
     check_datasets(exp, &options.datasets)?;
+    check_decoders(exp, &options.decoders)?;
+    let selection = Selection {
+        datasets: &options.datasets,
+        decoders: &options.decoders,
+        max_seeds: options.max_seeds,
+    };
     let all = expand(exp);
     let hash = config_hash(&exp.name, &all);
     let shard = options.shard.unwrap_or(Shard::ALL);
@@ -76,7 +86,7 @@ pub fn run(
     write_manifest(exp, &all, &hash, &commit, &versions)?;
     let mine: Vec<RunSpec> = all
         .into_iter()
-        .filter(|r| shard.contains(&r.run_id) && selected(&options.datasets, &r.dataset))
+        .filter(|r| shard.contains(&r.run_id) && selection.holds(exp, r))
         .collect();
 
     let done = read_all(&exp.output)?;
@@ -229,7 +239,24 @@ pub fn dry_run(
     shard: Option<Shard>,
     datasets: &[String],
 ) -> Result<String, ExperimentError> {
-    check_datasets(exp, datasets)?;
+    dry_run_selected(
+        exp,
+        shard,
+        &Selection {
+            datasets,
+            ..Selection::default()
+        },
+    )
+}
+
+/// [`dry_run`] of the runs `selection` holds.
+pub fn dry_run_selected(
+    exp: &Experiment,
+    shard: Option<Shard>,
+    selection: &Selection<'_>,
+) -> Result<String, ExperimentError> {
+    check_datasets(exp, selection.datasets)?;
+    check_decoders(exp, selection.decoders)?;
     let shard = shard.unwrap_or(Shard::ALL);
     let done = read_all(&exp.output)?;
     let mut out = String::new();
@@ -237,7 +264,7 @@ pub fn dry_run(
     out.push_str("run_id                    shard  status   env                dataset                      decoder                          seed\n");
     for r in expand(exp)
         .iter()
-        .filter(|r| shard.contains(&r.run_id) && selected(datasets, &r.dataset))
+        .filter(|r| shard.contains(&r.run_id) && selection.holds(exp, r))
     {
         let status = if is_done(&done, r) { "done" } else { "pending" };
         *counts.entry(status).or_default() += 1;
@@ -266,6 +293,47 @@ fn is_done<T>(done: &BTreeMap<String, T>, run: &RunSpec) -> bool {
 /// Whether `dataset` is in the selection (an empty selection holds every dataset).
 fn selected(datasets: &[String], dataset: &str) -> bool {
     datasets.is_empty() || datasets.iter().any(|d| d == dataset)
+}
+
+/// Which of an experiment's runs one invocation plays or lists.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Selection<'a> {
+    /// Only these dataset rows; empty = every row.
+    pub datasets: &'a [String],
+    /// Only these decoder entries; empty = every entry.
+    pub decoders: &'a [String],
+    /// Only each decoder entry's first this many seeds; `None` = all.
+    pub max_seeds: Option<usize>,
+}
+
+impl Selection<'_> {
+    /// Whether `run` of `exp` is selected.
+    fn holds(&self, exp: &Experiment, run: &RunSpec) -> bool {
+        let entry = exp.decoders.iter().find(|d| d.name == run.decoder);
+        let seeds = entry.and_then(|d| d.seeds.as_ref()).unwrap_or(&exp.seeds);
+        let seed_ok = self.max_seeds.is_none_or(|n| {
+            seeds
+                .iter()
+                .position(|s| *s == run.seed)
+                .is_some_and(|i| i < n)
+        });
+        selected(self.datasets, &run.dataset) && selected(self.decoders, &run.decoder) && seed_ok
+    }
+}
+
+/// Refuses a selected decoder name that no `[[decoder]]` of `exp` has.
+fn check_decoders(exp: &Experiment, decoders: &[String]) -> Result<(), ExperimentError> {
+    for d in decoders {
+        if !exp.decoders.iter().any(|e| &e.name == d) {
+            let known: Vec<&str> = exp.decoders.iter().map(|e| e.name.as_str()).collect();
+            return Err(ExperimentError::UnknownDecoder {
+                config: exp.file.clone(),
+                given: d.clone(),
+                known: known.join(", "),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Refuses a selected dataset label that no `[[env]]` of `exp` has.

@@ -342,3 +342,41 @@ fn a_dataset_selection_runs_one_row_and_refuses_unknown_labels() {
     );
     assert!(experiments::dry_run(&exp, None, &["nope".into()]).is_err());
 }
+
+/// A stage of an experiment: only some decoder entries, only their first seeds (Table 1's
+/// stage (a) is beam search and PBS at 10 of their 30 seeds); a later run plays the rest.
+#[test]
+fn a_decoder_and_seed_selection_runs_one_stage() {
+    let dir = scratch("stage");
+    let config = BASE.replace(
+        "params = { beam_width = 4 }",
+        "params = { beam_width = 4 }\nseeds = { start = 0, count = 5 }",
+    );
+    let exp = experiments::load(&setup(&dir, &config), validators()).unwrap();
+    let stage = RunOptions {
+        decoders: vec!["beam".into()],
+        max_seeds: Some(2),
+        ..quiet()
+    };
+    let s = experiments::run(&exp, &SyntheticRunner, &stage).unwrap();
+    // 2 envs x beam x seeds 0 and 1.
+    assert_eq!((s.total, s.completed), (4, 4));
+    let records = experiments::store::read_all(&exp.output).unwrap();
+    assert!(records
+        .values()
+        .all(|r| r.record.decoder == "beam" && r.record.seed < 2));
+    // The rest: beam's seeds 2..5, PBS's 6 variants x 3 seeds, per env.
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!((s.skipped, s.completed), (4, 2 * (3 + 18)));
+    let bad = RunOptions {
+        decoders: vec!["bem".into()],
+        ..quiet()
+    };
+    let msg = experiments::run(&exp, &SyntheticRunner, &bad)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("no [[decoder]] is named \"bem\"") && msg.contains("beam, pbs"),
+        "{msg}"
+    );
+}

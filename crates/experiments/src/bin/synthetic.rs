@@ -43,7 +43,7 @@ fn run(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
                 shard,
                 threads,
                 progress: Progress::Auto,
-                datasets: Vec::new(),
+                ..RunOptions::default()
             };
             let s = experiments::run(&exp, &SyntheticRunner, &options)?;
             println!(
