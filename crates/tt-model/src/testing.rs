@@ -10,6 +10,7 @@
 //! [`RandomTtModel`] is the other kind: a randomly initialised TT exported to ONNX by the
 //! project's exporter, for tests that need the real model path (ONNX Runtime, the KV cache).
 
+pub mod hand;
 mod random;
 
 pub use random::{RandomTtModel, TestModelError};
