@@ -11,7 +11,8 @@
 //! Then the same planning step by TT's own planner (`tt.tt_planner`: TT's `beam_plan` in
 //! PyTorch, one full-window forward pass per sampled token) on the same model, prefix, settings
 //! and thread count (`torch.set_num_threads`), and the ratio of its median to beam search's.
-//! `PBS_BENCH_REFERENCE=0` skips it.
+//! `PBS_BENCH_REFERENCE=0` skips it. The allocator keeps freed memory as `pbs` has it
+//! (`pbs::memory`); `PBS_BENCH_GLIBC_DEFAULTS=1` measures with glibc's defaults instead.
 //!
 //! Then the floor of beam search's planning step (`common::floor`: its rows' FLOPs at the fp32
 //! matrix-product rate and its cache reads at the copy bandwidth, both measured by
@@ -74,6 +75,10 @@ fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    // As `pbs` runs (`pbs::memory`); `PBS_BENCH_GLIBC_DEFAULTS=1` measures glibc's defaults.
+    if std::env::var("PBS_BENCH_GLIBC_DEFAULTS").as_deref() != Ok("1") {
+        pbs::memory::keep_freed_memory();
+    }
     let threads: usize = std::env::var("PBS_BENCH_THREADS")
         .ok()
         .and_then(|s| s.parse().ok())

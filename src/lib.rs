@@ -14,6 +14,7 @@
 //! `docs/writing-a-decoder.md` ([`guide`]) walks through a complete one.
 
 pub mod cli;
+pub mod memory;
 pub mod runner;
 
 pub use decoders::{

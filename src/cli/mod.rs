@@ -52,6 +52,7 @@ enum Command {
 /// arguments and runs the subcommand with `registry`; errors print as `error: ...` with their
 /// causes, and give a failure exit code.
 pub fn main(registry: Registry) -> std::process::ExitCode {
+    crate::memory::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
