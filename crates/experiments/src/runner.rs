@@ -321,34 +321,38 @@ impl Selection<'_> {
     }
 }
 
+/// The first name of `given` that `known` lacks, with `known` comma-separated.
+fn first_unknown(given: &[String], known: &[&str]) -> Option<(String, String)> {
+    given
+        .iter()
+        .find(|g| !known.contains(&g.as_str()))
+        .map(|g| (g.clone(), known.join(", ")))
+}
+
 /// Refuses a selected decoder name that no `[[decoder]]` of `exp` has.
 fn check_decoders(exp: &Experiment, decoders: &[String]) -> Result<(), ExperimentError> {
-    for d in decoders {
-        if !exp.decoders.iter().any(|e| &e.name == d) {
-            let known: Vec<&str> = exp.decoders.iter().map(|e| e.name.as_str()).collect();
-            return Err(ExperimentError::UnknownDecoder {
-                config: exp.file.clone(),
-                given: d.clone(),
-                known: known.join(", "),
-            });
-        }
+    let known: Vec<&str> = exp.decoders.iter().map(|e| e.name.as_str()).collect();
+    match first_unknown(decoders, &known) {
+        Some((given, known)) => Err(ExperimentError::UnknownDecoder {
+            config: exp.file.clone(),
+            given,
+            known,
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Refuses a selected dataset label that no `[[env]]` of `exp` has.
 fn check_datasets(exp: &Experiment, datasets: &[String]) -> Result<(), ExperimentError> {
-    for d in datasets {
-        if !exp.envs.iter().any(|e| &e.dataset == d) {
-            let known: Vec<&str> = exp.envs.iter().map(|e| e.dataset.as_str()).collect();
-            return Err(ExperimentError::UnknownDataset {
-                config: exp.file.clone(),
-                given: d.clone(),
-                known: known.join(", "),
-            });
-        }
+    let known: Vec<&str> = exp.envs.iter().map(|e| e.dataset.as_str()).collect();
+    match first_unknown(datasets, &known) {
+        Some((given, known)) => Err(ExperimentError::UnknownDataset {
+            config: exp.file.clone(),
+            given,
+            known,
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Takes `OUTPUT/.lock-SHARD-DATASET` for every dataset row the invocation runs (all rows when
