@@ -29,8 +29,10 @@ main() {
     fi
     [ -f "$out/calibration.json" ] ||
       nice -n 19 $py -m tt.calibrate --model "$out" --dataset "$ds" >>"$log" 2>&1
-    # The medium policy made the first episodes of medium-expert, the expert policy the rest.
-    medium=$("$py" -c "import json; print(json.load(open('models/policies/$env/medium.dataset.json'))['episodes'])")
+    # The medium policy made the first episodes of medium-expert, the expert policy the rest;
+    # counted in the medium dataset this medium-expert was built from (a rebuild on another CPU
+    # can hold another number of episodes than the committed manifest: docs/datasets.md).
+    medium=$("$py" -c "import json; print(json.load(open('data/minari/pbs/$env/medium-v0/manifest.json'))['episodes'])")
     [ -f "$out/heldout.json" ] ||
       nice -n 19 $py -m tt.heldout --model "$out" --dataset "$ds" --json "$out/heldout.json" \
         --behaviour-policy "models/policies/$env/medium.npz@0" \
