@@ -45,6 +45,8 @@ pub use pbs::Pbs;
 pub use planner::{Planner, PlannerConfig, VALUE_PLACEHOLDER};
 pub use registry::{build_decoder, Registry, RegistryError};
 pub use sampling::Sampling;
+/// The model interface a decoder plans with, so a decoder's crate needs no other dependency.
+pub use tt_model::{Layout, SequenceModel, Token};
 
 /// The random number generator of planning: a named, portable algorithm so that a seed gives
 /// the same plan on every machine.

@@ -27,12 +27,11 @@ use std::collections::HashSet;
 
 use decoders::{
     Candidates, DecodeError, Decoder, Extension, ParamError, PlanRng, Registry, RegistryError,
-    SearchConfig, StepDiagnostics, WithSearch,
+    SearchConfig, StepDiagnostics, Token, WithSearch,
 };
 use rand::distr::Open01;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-use tt_model::Token;
 
 /// The kind name configs give this decoder (`kind = "stochastic_beam"`).
 pub const KIND: &str = "stochastic_beam";
