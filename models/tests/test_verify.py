@@ -71,6 +71,12 @@ def test_a_time_limit_is_replayed_as_one(tmp_path):
     assert verify([write(tmp_path, rec)]).verified == ["r0"]
 
 
+def test_a_termination_is_replayed_as_one(tmp_path):
+    rec = make_record(steps=500, seed=1)
+    assert rec["outcome"] == "terminated" and rec["length"] < 500
+    assert verify([write(tmp_path, rec)]).verified == ["r0"]
+
+
 def test_records_without_actions_are_unverifiable_not_failures(tmp_path):
     old = make_record("old")
     del old["replay"]
