@@ -5,7 +5,7 @@
 //! blocks come from fresh `mmap`s or a heap top that is trimmed back on free, so every reuse
 //! page-faults its memory in again: measured with `perf record` on `cargo bench --bench
 //! decoders`, the kernel's page-fault and page-freeing paths under `memmove` were several percent
-//! of the bench, and the host side of a hopper step (`model host`) fell from 0.35-0.38 s to
+//! of the bench, and the host side of a hopper step (`model host`) fell from 0.35-0.41 s to
 //! 0.13 s with the settings below (docs/model-performance.md). Only where memory comes from
 //! changes, never a computed value.
 

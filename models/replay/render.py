@@ -23,6 +23,8 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from replay.verify import start  # noqa: E402
+
 
 def find(records: Path, run: str | None) -> dict:
     """The record of `run` in the JSONL file `records` (the first record when `run` is None)."""
@@ -45,8 +47,7 @@ def frames(record: dict, every: int, size: int) -> list[np.ndarray]:
     env = gym.make(record["env"], max_episode_steps=int(record["episode_length"]),
                    render_mode="rgb_array", width=size, height=size, disable_env_checker=True)
     try:
-        env.reset(seed=0)
-        env.unwrapped.set_state(np.array(rep["qpos"]), np.array(rep["qvel"]))
+        start(env, rep)
         out = [env.render()]
         for t, action in enumerate(rep["actions"]):
             _, _, terminated, truncated, _ = env.step(np.array(action, dtype=np.float64))

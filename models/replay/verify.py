@@ -50,12 +50,18 @@ def bits(x: float) -> str:
     return f"{x!r} ({np.float64(x).tobytes().hex()})"
 
 
-def replay(env, record: dict) -> str | None:
-    """Replays `record` in `env`; None when it matches, else the first difference."""
-    rep = record["replay"]
+def start(env, rep: dict) -> None:
+    """Puts `env` in the record's start state (a reset first, so wrappers such as the time
+    limit start counting; the state itself is set, not drawn)."""
     env.reset(seed=0)
     env.unwrapped.set_state(np.array(rep["qpos"], dtype=np.float64),
                             np.array(rep["qvel"], dtype=np.float64))
+
+
+def replay(env, record: dict) -> str | None:
+    """Replays `record` in `env`; None when it matches, else the first difference."""
+    rep = record["replay"]
+    start(env, rep)
     rewards = record["series"].get("reward", [])
     total, steps, ended = 0.0, 0, "time_limit"
     for t, action in enumerate(rep["actions"]):

@@ -160,7 +160,7 @@ mod tests {
 
     #[test]
     fn a_metric_missing_from_a_plan_names_its_steps() {
-        // Plan 1 reports no metric: the series holds plans 0 and 2, and says so.
+        // Hand-written plans: plan 1 reports no metric: the series holds plans 0 and 2, and says so.
         let d = decoder();
         let mut m = EpisodeMetrics::default();
         for metric in [Some(1.0), None, Some(3.0)] {
@@ -186,6 +186,8 @@ mod tests {
 
     #[test]
     fn solver_statuses_and_events_are_kept_typed() {
+        // Hand-written plan: one accepted solve at step 0, one failure at step 1, counted and
+        // kept as given.
         let mut p = plan(&[1, 1], None);
         p.steps[0].solve = Some(SolveReport {
             backend: "osqp".into(),
