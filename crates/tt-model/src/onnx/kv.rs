@@ -58,13 +58,16 @@ fn gather_buf(
     filled: usize,
 ) -> Vec<f32> {
     let hd = d.head_dim;
-    let mut out = vec![0.0f32; pick.len() * d.heads * dst_cap * hd];
+    // Every byte is written once: the valid run copied, the rest zeroed. The graphs mask the
+    // slots at and above `filled`, but their values still enter the attention product with
+    // weight zero, so they must be finite (zero).
+    let mut out = Vec::with_capacity(pick.len() * d.heads * dst_cap * hd);
     let run = filled * hd;
-    for (i, &s) in pick.iter().enumerate() {
+    for &s in pick {
         for h in 0..d.heads {
             let from = (s * d.heads + h) * src_cap * hd;
-            let to = (i * d.heads + h) * dst_cap * hd;
-            out[to..to + run].copy_from_slice(&src[from..from + run]);
+            out.extend_from_slice(&src[from..from + run]);
+            out.resize(out.len() + (dst_cap - filled) * hd, 0.0);
         }
     }
     out
