@@ -272,6 +272,14 @@ fn before_after(
         "floor of beam search's step: {floor:.4} s (FLOPs {compute:.4} s, cache reads {memory:.4} s)"
     );
     println!("ratio to the floor: {:.1}x", t / floor);
+    // The graphs attend over every cache slot; the floor counts only the valid ones. Every
+    // search here keeps TT's context of 5 transitions, so the cache holds 5 D - 1 positions.
+    let capacity = 5 * meta.transition_dim - 1;
+    let attended = m.decode_attended as f64 / m.decode_rows.max(1) as f64;
+    println!(
+        "one-token steps attend to {attended:.1} of the cache's {capacity} positions on average ({:.0}%)",
+        100.0 * attended / capacity as f64
+    );
     if let Some(tt) = tt {
         println!(
             "ratio to TT's reference planner, before: {:.1}x",
