@@ -56,6 +56,27 @@ def test_checkpoint_from_before_a_new_setting_resumes(synthetic_dataset, tmp_pat
         Trainer(synthetic_dataset, tmp_path, replace(TINY, attn_dropout=0.0))
 
 
+def test_checkpoint_on_other_data_is_refused(synthetic_dataset, tmp_path, tmp_path_factory):
+    """A checkpoint names its dataset's sha256 and refuses to resume on different data."""
+    from conftest import synthetic_episodes, write_minari
+
+    Trainer(synthetic_dataset, tmp_path, TINY).run(stop_after=1)
+    other = write_minari(tmp_path_factory.mktemp("other"), synthetic_episodes(seed=1))
+    with pytest.raises(RuntimeError, match="made on a dataset with sha256"):
+        Trainer(other, tmp_path, TINY)
+    assert Trainer(synthetic_dataset, tmp_path, TINY).step == 1
+
+
+def test_checkpoint_without_a_dataset_hash_resumes_with_a_warning(synthetic_dataset, tmp_path, caplog):
+    Trainer(synthetic_dataset, tmp_path, TINY).run(stop_after=1)
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del ck["dataset_sha256"]
+    torch.save(ck, tmp_path / "checkpoint.pt")
+    with caplog.at_level("WARNING"):
+        assert Trainer(synthetic_dataset, tmp_path, TINY).step == 1
+    assert "does not record its dataset's sha256" in caplog.text
+
+
 def test_schedule_warmup_cosine_floor():
     cfg = TrainConfig(warmup_epochs=1, decay_epochs=5)
     lrs = [schedule(s, cfg, 10, 8) for s in range(80)]

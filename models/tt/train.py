@@ -165,6 +165,15 @@ class Trainer:
         saved = {**asdict(TrainConfig()), **self.ckpt["train_config"]} if self.ckpt is not None else None
         if saved is not None and saved != asdict(cfg):
             raise TrainError(f"{ckpt_path} was made with other settings; use a fresh --out or the same settings")
+        # A checkpoint resumes only on the data it was made on: a dataset rebuilt on another CPU
+        # can hold other episodes (docs/datasets.md), and its windows would silently differ.
+        self.dataset_sha256 = dataset_sha256(self.dataset)
+        made_on = self.ckpt.get("dataset_sha256") if self.ckpt is not None else None
+        if made_on is not None and made_on != self.dataset_sha256:
+            raise TrainError(f"{ckpt_path} was made on a dataset with sha256 {made_on}, but {self.dataset} has "
+                             f"{self.dataset_sha256}; rebuild the dataset it was made on or use a fresh --out")
+        if self.ckpt is not None and made_on is None:
+            log.warning("%s does not record its dataset's sha256; resuming on %s unchecked", ckpt_path, self.dataset)
         if self.ckpt is not None:
             self.disc = QuantileDiscretizer(np.asarray(self.ckpt["bin_edges"]).T)
             train_idx, held_idx = (np.asarray(self.ckpt[k]) for k in ("train_episodes", "heldout_episodes"))
@@ -213,6 +222,7 @@ class Trainer:
             "bin_edges": self.disc.edges.T.tolist(),
             "train_episodes": self.train_idx.tolist(),
             "heldout_episodes": self.held_idx.tolist(),
+            "dataset_sha256": self.dataset_sha256,
         }
 
     def save_checkpoint(self) -> None:
