@@ -7,11 +7,16 @@ in one kernel when it gets the cache as `past_key` / `past_value` and TT's mask 
 `attention_bias` (0 or -inf); it also returns the cache with the new positions appended
 (`present_key` / `present_value`), which is a copy of the whole cache per call.
 
-This times both on random inputs at the given shapes (best of 7 rounds of 20 calls), after
-checking that they agree to float rounding:
+A third variant writes the graphs' softmax out so that no masked score reaches `exp`
+(ONNX Runtime's softmax is many times slower on rows holding `-inf`). This times the three on
+random inputs at the given shapes (best of 7 rounds of 20 calls), after checking that they agree
+to float rounding:
 
     PYTHONPATH=models python -m tt.attention_bench --batch 128 --tokens 16 --capacity 79 \
         --position 48 --heads 2 --head-dim 32 --transition-dim 16 --threads 2
+
+`--softmax` times ONNX Runtime's `Softmax` alone on the scores' shape, unmasked and with 40% of
+every row masked (`-inf`, a finite -1e30, and -88, whose `exp` is subnormal).
 """
 
 from __future__ import annotations
@@ -36,8 +41,13 @@ def masks(capacity: int, position: int, tokens: int, transition_dim: int):
     return past, fresh
 
 
-def export_graph_attention(path: Path, heads: int, head_dim: int) -> None:
-    """The graphs' formulation (`CausalSelfAttention.extend` after the projections) as ONNX."""
+def export_graph_attention(path: Path, heads: int, head_dim: int, masked_exp: bool = False) -> None:
+    """The graphs' formulation (`CausalSelfAttention.extend` after the projections) as ONNX.
+
+    With `masked_exp` the softmax is written out so that no masked score reaches `exp`: the
+    row maximum over the allowed columns, `exp` of the allowed scores (the maximum in the
+    masked ones), times the mask, over its sum. The same function; other rounding.
+    """
     import torch
 
     class Attention(torch.nn.Module):
@@ -47,10 +57,17 @@ def export_graph_attention(path: Path, heads: int, head_dim: int) -> None:
             q, k, v = split(q), split(k), split(v)
             scale = 1.0 / math.sqrt(head_dim)
             att_past = (q @ cache_k.transpose(-2, -1)) * scale
-            att_past = att_past.masked_fill(~past.view(1, 1, 1, -1), float("-inf"))
             att_new = (q @ k.transpose(-2, -1)) * scale
-            att_new = att_new.masked_fill(~fresh.view(1, 1, t, t), float("-inf"))
-            att = torch.softmax(torch.cat([att_past, att_new], -1), -1)
+            if masked_exp:
+                scores = torch.cat([att_past, att_new], -1)
+                allowed = torch.cat([past.view(1, -1).expand(t, -1), fresh], -1).view(1, 1, t, -1)
+                top = scores.masked_fill(~allowed, float("-inf")).amax(-1, keepdim=True)
+                weights = torch.exp(torch.where(allowed, scores, top) - top) * allowed.to(scores.dtype)
+                att = weights / weights.sum(-1, keepdim=True)
+            else:
+                att_past = att_past.masked_fill(~past.view(1, 1, 1, -1), float("-inf"))
+                att_new = att_new.masked_fill(~fresh.view(1, 1, t, t), float("-inf"))
+                att = torch.softmax(torch.cat([att_past, att_new], -1), -1)
             cap = cache_k.shape[2]
             y = att[..., :cap] @ cache_v + att[..., cap:] @ v
             return y.transpose(1, 2).contiguous().view(b, t, e)
@@ -124,16 +141,40 @@ def compare(args) -> dict:
     import warnings
 
     with tempfile.TemporaryDirectory() as tmp:
-        g, f = Path(tmp) / "graph.onnx", Path(tmp) / "fused.onnx"
+        g, m, f = (Path(tmp) / f"{n}.onnx" for n in ("graph", "masked_exp", "fused"))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             export_graph_attention(g, args.heads, args.head_dim)
+            export_graph_attention(m, args.heads, args.head_dim, masked_exp=True)
         export_fused_attention(f, args.heads)
-        sg, sf = session(g, args.threads), session(f, args.threads)
+        sg, sm, sf = (session(p, args.threads) for p in (g, m, f))
         fg, ff = inputs(args.batch, args.tokens, args.capacity, args.position, args.heads, args.head_dim,
                         args.transition_dim)
-        diff = float(np.abs(sg.run(["y"], fg)[0] - sf.run(["y"], ff)[0]).max())
-        return {"max_abs_diff": diff, "graph_ms": ms_per_call(sg, fg), "fused_ms": ms_per_call(sf, ff)}
+        y = sg.run(["y"], fg)[0]
+        return {"max_abs_diff": float(np.abs(y - sf.run(["y"], ff)[0]).max()),
+                "masked_exp_diff": float(np.abs(y - sm.run(["y"], fg)[0]).max()),
+                "graph_ms": ms_per_call(sg, fg), "masked_exp_ms": ms_per_call(sm, fg),
+                "fused_ms": ms_per_call(sf, ff)}
+
+
+def softmax_ms(shape: tuple[int, ...], masked: float | None, threads: int, fraction: float = 0.4) -> float:
+    """ONNX Runtime's `Softmax` (last axis) on random scores whose columns are `masked` in a
+    `fraction` of every row (None: no mask), milliseconds per call."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    node = helper.make_node("Softmax", ["x"], ["y"], axis=-1)
+    io = lambda name: helper.make_tensor_value_info(name, TensorProto.FLOAT, list(shape))
+    graph = helper.make_graph([node], "softmax", [io("x")], [io("y")])
+    model = helper.make_model(graph, ir_version=9, opset_imports=[helper.make_opsetid("", 17)])
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal(shape).astype(np.float32)
+    if masked is not None:
+        x[..., rng.random(shape[-1]) < fraction] = masked
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "softmax.onnx"
+        onnx.save(model, str(path))
+        return ms_per_call(session(path, threads), {"x": x})
 
 
 def main(argv=None) -> int:
@@ -146,11 +187,20 @@ def main(argv=None) -> int:
     p.add_argument("--head-dim", type=int, default=32)
     p.add_argument("--transition-dim", type=int, default=16)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--softmax", action="store_true",
+                   help="time ONNX Runtime's Softmax alone on the scores' shape, unmasked and masked")
     args = p.parse_args(argv)
+    if args.softmax:
+        shape = (args.batch, args.heads, args.tokens, args.capacity + args.tokens)
+        for label, value in [("no mask", None), ("40% of each row -inf", float("-inf")),
+                             ("40% of each row -1e30", -1e30), ("40% of each row -88", -88.0)]:
+            print(f"Softmax {list(shape)}, {label}: {softmax_ms(shape, value, args.threads):.3f} ms")
+        return 0
     r = compare(args)
     print(f"B={args.batch} T={args.tokens} C={args.capacity} H={args.heads} hd={args.head_dim}, {args.threads} threads: "
-          f"graphs' attention {r['graph_ms']:.3f} ms, MultiHeadAttention {r['fused_ms']:.3f} ms per call; "
-          f"largest difference {r['max_abs_diff']:.2e}")
+          f"graphs' attention {r['graph_ms']:.3f} ms, with the masked exp {r['masked_exp_ms']:.3f} ms, "
+          f"MultiHeadAttention {r['fused_ms']:.3f} ms per call; largest differences {r['masked_exp_diff']:.2e}, "
+          f"{r['max_abs_diff']:.2e}")
     return 0
 
 
