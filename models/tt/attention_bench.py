@@ -24,10 +24,11 @@ from __future__ import annotations
 import argparse
 import math
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+
+from .ort_profile import _session, ms_per_call
 
 
 def masks(capacity: int, position: int, tokens: int, transition_dim: int):
@@ -116,24 +117,8 @@ def inputs(batch: int, tokens: int, capacity: int, position: int, heads: int, he
 
 
 def session(path: Path, threads: int):
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.log_severity_level = 3
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-
-
-def ms_per_call(s, feed: dict) -> float:
-    for _ in range(5):
-        s.run(None, feed)
-    best = float("inf")
-    for _ in range(7):
-        start = time.perf_counter()
-        for _ in range(20):
-            s.run(None, feed)
-        best = min(best, (time.perf_counter() - start) / 20)
-    return best * 1e3
+    """A CPU session of `path` with `threads` intra-op threads (`tt.ort_profile`'s, unprofiled)."""
+    return _session(path, threads, None)
 
 
 def compare(args) -> dict:
