@@ -23,7 +23,7 @@ def test_cli_writes_a_model_equal_to_the_seeded_build(tmp_path):
     assert r.returncode == 0, r.stderr
     assert {p.name for p in out.iterdir()} >= {"model.json", "prefill.onnx", "decode.onnx", "extend.onnx", "state.pt"}
     meta = json.loads((out / "model.json").read_text())
-    assert meta["format_version"] == 3 and sorted(meta["graphs"]) == ["decode", "extend", "prefill"]
+    assert meta["format_version"] == 4 and sorted(meta["graphs"]) == ["decode", "extend", "prefill"]
     assert meta["block_size"] == 69 and meta["vocab_size"] == 10 and len(meta["bin_edges"]) == 7
     saved = torch.load(out / "state.pt", weights_only=False)["state_dict"]
     again = build(Namespace(**SMALL)).state_dict()  # another process, same seed

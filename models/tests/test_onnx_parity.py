@@ -9,7 +9,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from tt.export import GRAPHS, ExportError, cache_input_names, decode_step, sha256_file
+from tt.export import GRAPHS, WEIGHTS_FILE, ExportError, cache_input_names, decode_step, sha256_file
 
 TOL = 1e-4
 
@@ -83,7 +83,7 @@ def test_model_json_matches_graphs(exported, small_model):
     model, edges = small_model
     meta = json.loads((exported / "model.json").read_text())
     c = model.cfg
-    assert meta["format_version"] == 3
+    assert meta["format_version"] == 4
     assert (meta["observation_dim"], meta["action_dim"], meta["vocab_size"]) == (3, 2, 10)
     assert meta["transition_dim"] == 7 and meta["block_size"] == 69
     assert (meta["n_layer"], meta["n_head"], meta["n_embd"]) == (c.n_layer, c.n_head, c.n_embd)
@@ -93,8 +93,21 @@ def test_model_json_matches_graphs(exported, small_model):
     for g in GRAPHS:
         assert meta["graphs"][g]["file"] == f"{g}.onnx"
         assert meta["graphs"][g]["sha256"] == sha256_file(exported / meta["graphs"][g]["file"])
+    assert meta["weights"] == {"file": WEIGHTS_FILE, "sha256": sha256_file(exported / WEIGHTS_FILE)}
     assert meta["training"]["onnx_max_abs_diff"] <= TOL
     assert "previous_export" not in meta
+
+
+def test_weights_file_holds_the_state_dict(exported, small_model):
+    """The weights file is the model's state_dict, tensor for tensor, less the attention masks."""
+    from safetensors.numpy import load_file
+
+    model, _ = small_model
+    got = load_file(str(exported / WEIGHTS_FILE))
+    want = {k: v.numpy() for k, v in model.state_dict().items() if not k.endswith(".attn.mask")}
+    assert sorted(got) == sorted(want)
+    for k, v in want.items():
+        assert got[k].dtype == np.float32 and np.array_equal(got[k], v), k
 
 
 def run_cli(*args):
@@ -163,16 +176,18 @@ def test_decode_has_no_op_copying_the_cache(exported, small_model, tmp_path):
 
 
 def format_2_copy(exported, model_dir):
-    """A format-2-style directory: the export without extend.onnx, format_version 2, an old
-    decode graph (its bytes and hash stand for the graph being replaced)."""
+    """A format-2-style directory: the export without extend.onnx and the weights file,
+    format_version 2, an old decode graph (its bytes and hash stand for the graph being replaced)."""
     import shutil
 
     shutil.copytree(exported, model_dir)
     (model_dir / "extend.onnx").unlink()
+    (model_dir / WEIGHTS_FILE).unlink()
     (model_dir / "decode.onnx").write_bytes(b"old")
     meta = json.loads((model_dir / "model.json").read_text())
     meta["format_version"] = 2
     del meta["graphs"]["extend"]
+    del meta["weights"]
     meta["graphs"]["decode"]["sha256"] = sha256_file(model_dir / "decode.onnx")
     meta["temperature"] = {"reward": 0.5, "value": 2.0}
     meta["calibration"] = {"note": "kept"}
@@ -189,8 +204,9 @@ def test_reexport_cli_of_format_2_keeps_metadata_and_weights(exported, tmp_path)
     r = run_cli("tt.export", "--model", str(model_dir))
     assert r.returncode == 0, r.stderr
     new = json.loads((model_dir / "model.json").read_text())
-    assert new["format_version"] == 3
+    assert new["format_version"] == 4
     assert new["previous_export"] == {"format_version": 2, "graphs": meta["graphs"]}
+    assert new["weights"]["sha256"] == sha256_file(model_dir / WEIGHTS_FILE)
     assert new["temperature"] == {"reward": 0.5, "value": 2.0} and new["calibration"] == {"note": "kept"}
     assert new["bin_edges"] == meta["bin_edges"] and new["dataset"] == meta["dataset"]
     for g in GRAPHS:

@@ -1,5 +1,5 @@
 """Export a GPT to the directory format of docs/model-format.md: prefill.onnx, decode.onnx,
-extend.onnx, model.json.
+extend.onnx, weights.safetensors, model.json.
 
 The graphs are checked against the PyTorch full-window forward with ONNX Runtime before
 model.json is written, so a directory with a model.json has passed that check.
@@ -19,8 +19,11 @@ from torch import nn
 
 from .model import GPT
 
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 GRAPHS = ("prefill", "decode", "extend")
+# The weights as TT's state_dict names them (without the attention masks, which the format fixes),
+# for runtimes that compute the model themselves (the Rust native path).
+WEIGHTS_FILE = "weights.safetensors"
 OPSET = 20
 PARITY_TOL = 1e-4
 
@@ -71,6 +74,18 @@ def sha256_file(path: Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def export_weights(model: GPT, out_dir: Path) -> None:
+    """Write the float32 weights to WEIGHTS_FILE, keyed by TT's state_dict names."""
+    from safetensors.numpy import save_file
+
+    tensors = {
+        k: v.detach().to(torch.float32).contiguous().numpy()
+        for k, v in model.state_dict().items()
+        if not k.endswith(".attn.mask")
+    }
+    save_file(tensors, str(out_dir / WEIGHTS_FILE))
 
 
 def _cache_shape(model: GPT, batch: int, capacity: int):
@@ -257,7 +272,7 @@ def write_model_json(
     dataset: dict | None = None,
     training: dict | None = None,
 ) -> dict:
-    """Write model.json (with the sha256 of each graph) and return it."""
+    """Write model.json (with the sha256 of each graph and of the weights) and return it."""
     c = model.cfg
     edges = np.asarray(bin_edges, dtype=np.float64)
     if edges.shape != (c.transition_dim, c.vocab_size + 1):
@@ -291,6 +306,7 @@ def write_model_json(
             g: {"file": f"{g}.onnx", "sha256": sha256_file(out_dir / f"{g}.onnx")}
             for g in GRAPHS
         },
+        "weights": {"file": WEIGHTS_FILE, "sha256": sha256_file(out_dir / WEIGHTS_FILE)},
     }
     (out_dir / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
     return meta
@@ -303,6 +319,7 @@ def export_model(model: GPT, out_dir: Path | str, bin_edges: np.ndarray, **meta)
     if stale.exists():
         stale.unlink()  # a model.json must only ever sit next to graphs that passed the check
     export_graphs(model, out_dir)
+    export_weights(model, out_dir)
     worst = verify_graphs(model, out_dir)
     training = dict(meta.pop("training", None) or {})
     training["onnx_max_abs_diff"] = worst
@@ -372,12 +389,16 @@ def reexport(model_dir: Path | str) -> dict:
         meta = {
             **old,
             **meta,
-            "previous_export": {"format_version": old.get("format_version"), "graphs": old.get("graphs")},
+            "previous_export": {
+                "format_version": old.get("format_version"),
+                "graphs": old.get("graphs"),
+                **({"weights": old["weights"]} if "weights" in old else {}),
+            },
         }
         if sha256_file(state) != state_sha:
             raise ExportError(f"{state} changed during the re-export: the weights must stay untouched")
-        for g in GRAPHS:
-            shutil.copyfile(tmp / f"{g}.onnx", model_dir / f"{g}.onnx")
+        for f in [*(f"{g}.onnx" for g in GRAPHS), WEIGHTS_FILE]:
+            shutil.copyfile(tmp / f, model_dir / f)
     meta_path.write_text(json.dumps(meta, indent=1) + "\n")
     return meta
 

@@ -7,7 +7,7 @@ use std::path::Path;
 
 /// The format version the exporter writes; this crate also reads [`OLDEST_FORMAT_VERSION`] and
 /// everything between. Any other version is rejected rather than guessed at.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 
 /// The oldest format version this crate reads: format 2 has no extend graph, and re-fills then
 /// run their cached part one token at a time.
@@ -96,6 +96,10 @@ pub struct ModelMetadata {
     pub training: Option<serde_json::Value>,
     /// The graph files.
     pub graphs: Graphs,
+    /// The weights as one safetensors file keyed by TT's state_dict names (format 4 on;
+    /// required there, absent before), read by the native path.
+    #[serde(default)]
+    pub weights: Option<GraphFile>,
     /// Any further fields, kept for provenance.
     #[serde(flatten)]
     pub extra: BTreeMap<String, serde_json::Value>,
@@ -163,6 +167,27 @@ impl ModelMetadata {
                 return Err(bad(
                     "graphs.extend",
                     "is set, but format 2 has no extend graph (set format_version to 3)".into(),
+                ))
+            }
+            _ => {}
+        }
+        match (self.format_version >= 4, &self.weights) {
+            (true, None) => {
+                return Err(bad(
+                    "weights",
+                    format!(
+                        "is missing: format {} models have a weights file",
+                        self.format_version
+                    ),
+                ))
+            }
+            (false, Some(_)) => {
+                return Err(bad(
+                    "weights",
+                    format!(
+                        "is set, but format {} has no weights file (set format_version to 4)",
+                        self.format_version
+                    ),
                 ))
             }
             _ => {}

@@ -16,6 +16,7 @@ fn copy_model(tag: &str) -> PathBuf {
         "prefill.onnx",
         "decode.onnx",
         "extend.onnx",
+        "weights.safetensors",
         "state.pt",
     ] {
         let src = small_model().join(f);
@@ -121,9 +122,11 @@ fn a_format_two_model_loads_without_the_extend_graph() {
     // Models exported before format 3 keep loading and run re-fills with single-token steps.
     let dir = copy_model("format2");
     std::fs::remove_file(dir.join("extend.onnx")).unwrap();
+    std::fs::remove_file(dir.join("weights.safetensors")).unwrap();
     edit_json(&dir, |v| {
         v["format_version"] = 2.into();
         v["graphs"].as_object_mut().unwrap().remove("extend");
+        v.as_object_mut().unwrap().remove("weights");
     });
     let model = OnnxModel::load(&dir, OnnxOptions::default()).expect("a format 2 model loads");
     assert!(!model.has_extend());
@@ -138,6 +141,41 @@ fn a_format_two_model_loads_without_the_extend_graph() {
         path.ends_with("model.json") && reason.contains("graphs.extend"),
         "{path}: {reason}"
     );
+}
+
+#[test]
+fn a_format_four_model_without_its_weights_is_refused() {
+    // model.json promises the weights file: its entry missing is an error naming the field,
+    // a damaged file one naming the file (for ONNX Runtime too: the file is in the model hash).
+    let dir = copy_model("no-weights-entry");
+    edit_json(&dir, |v| {
+        v.as_object_mut().unwrap().remove("weights");
+    });
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(
+        path.ends_with("model.json") && reason.contains("weights"),
+        "{path}: {reason}"
+    );
+    let dir = copy_model("damaged-weights");
+    let p = dir.join("weights.safetensors");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    let (path, reason) = load_error(&dir, OnnxOptions::default());
+    assert!(
+        path.ends_with("weights.safetensors") && reason.contains("sha256"),
+        "{path}: {reason}"
+    );
+    let unchecked = tt_model::NativeOptions {
+        verify_checksums: false,
+        ..tt_model::NativeOptions::default()
+    };
+    match tt_model::NativeModel::load(&dir, unchecked) {
+        Err(ModelError::Load { path, reason }) => assert!(
+            path.ends_with("weights.safetensors") && reason.contains("safetensors"),
+            "{path}: {reason}"
+        ),
+        other => panic!("expected a load error, got {other:?}"),
+    }
 }
 
 #[test]
@@ -226,11 +264,12 @@ fn non_finite_logits_are_reported() {
     std::fs::create_dir_all(&dir).unwrap();
     let script = format!(
         "import torch, json\n\
-         from tt.export import load_state, export_graphs, write_model_json\n\
+         from tt.export import load_state, export_graphs, export_weights, write_model_json\n\
          m = load_state('{src}/state.pt')\n\
          meta = json.load(open('{src}/model.json'))\n\
          with torch.no_grad(): m.tok_emb.weight[5 + 1 * 10] = float('inf')\n\
          export_graphs(m, __import__('pathlib').Path('{dst}'))\n\
+         export_weights(m, __import__('pathlib').Path('{dst}'))\n\
          write_model_json(m, __import__('pathlib').Path('{dst}'), meta['bin_edges'], name='nan')\n",
         src = small_model().display(),
         dst = dir.display()
@@ -251,5 +290,11 @@ fn non_finite_logits_are_reported() {
     match m.step(&[1, 5, 2]) {
         Err(ModelError::NonFiniteLogits { row: 1, .. }) => {}
         other => panic!("expected non-finite logits at row 1, got {other:?}"),
+    }
+    let mut m = tt_model::NativeModel::load(&dir, Default::default()).unwrap();
+    m.begin(&[0], 3, 20).unwrap();
+    match m.step(&[1, 5, 2]) {
+        Err(ModelError::NonFiniteLogits { row: 1, .. }) => {}
+        other => panic!("native: expected non-finite logits at row 1, got {other:?}"),
     }
 }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{reference_logits, small_model, Rng};
+use common::{max_diff, random_window, reference_logits, small_model, Rng};
 use ndarray::Array2;
 use tt_model::{
     window_start, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token, UncachedModel,
@@ -11,27 +11,6 @@ use tt_model::{
 
 const V: u32 = 10;
 const D: usize = 7;
-
-fn random_window(rng: &mut Rng, len: usize) -> Vec<Token> {
-    // Mostly bins, sometimes the stop token, to cover its embedding row too.
-    (0..len)
-        .map(|_| {
-            if rng.below(12) == 0 {
-                V
-            } else {
-                rng.below(V as usize) as Token
-            }
-        })
-        .collect()
-}
-
-fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
 
 #[test]
 fn onnx_logits_equal_pytorch() {

@@ -30,7 +30,7 @@ pub(crate) fn read_graph(
             if !got.eq_ignore_ascii_case(want) {
                 return Err(load_err(
                     &path,
-                    format!("sha256 is {got}, but model.json (graphs.*.sha256) records {want}: the file is corrupt or from another export"),
+                    format!("sha256 is {got}, but model.json records {want}: the file is corrupt or from another export"),
                 ));
             }
         }
@@ -39,13 +39,15 @@ pub(crate) fn read_graph(
 }
 
 /// The provenance hash of a model: SHA-256 over `model.json` and its graphs (prefill, decode,
-/// and extend when the format has one), each preceded by its role and length, so that any
-/// change to weights or metadata changes the hash. A format 2 model hashes as it always did.
+/// and extend when the format has one) and its weights file (format 4 on), each preceded by its
+/// role and length, so that any change to weights or metadata changes the hash. Format 2 and 3
+/// models hash as they always did.
 pub(crate) fn model_hash(
     meta_bytes: &[u8],
     prefill: &GraphBytes,
     decode: &GraphBytes,
     extend: Option<&GraphBytes>,
+    weights: Option<&GraphBytes>,
 ) -> String {
     let mut h = Sha256::new();
     let mut parts = vec![
@@ -55,6 +57,9 @@ pub(crate) fn model_hash(
     ];
     if let Some(e) = extend {
         parts.push(("extend", &e.bytes[..]));
+    }
+    if let Some(w) = weights {
+        parts.push(("weights", &w.bytes[..]));
     }
     for (role, bytes) in parts {
         h.update(role.as_bytes());

@@ -7,7 +7,7 @@
 //! the cache is gathered lazily, only when the next step needs a different set of slots.
 
 mod advance;
-mod files;
+pub(crate) mod files;
 mod graph;
 mod kv;
 mod prefix_tree;
@@ -23,6 +23,7 @@ pub use uncached::UncachedModel;
 
 use crate::crop::window_start;
 use crate::metadata::{load_err, ModelMetadata};
+use crate::slots::{check_begin, check_finite, check_parents, expand};
 use crate::{Layout, Logits, ModelError, ModelTimings, SequenceModel, Token};
 use kv::{KvCache, KvDims};
 use ndarray::Array2;
@@ -142,7 +143,11 @@ impl OnnxModel {
             Some(file) => Some(files::read_graph(&dir, file, options.verify_checksums)?),
             None => None,
         };
-        let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref());
+        let weights = match &meta.weights {
+            Some(file) => Some(files::read_graph(&dir, file, options.verify_checksums)?),
+            None => None,
+        };
+        let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref(), weights.as_ref());
         let prefill = session(&pre.bytes, &pre.path, &options)?;
         let decode = session(&dec.bytes, &dec.path, &options)?;
         let (i, o) = graph::prefill_ports(&meta);
@@ -400,24 +405,6 @@ fn max_abs_diff(a: &Array2<f32>, b: &Array2<f32>) -> f32 {
         .fold(0.0f32, f32::max)
 }
 
-fn check_finite(logits: &Array2<f32>) -> Result<(), ModelError> {
-    for (row, r) in logits.outer_iter().enumerate() {
-        if let Some(column) = r.iter().position(|x| !x.is_finite()) {
-            return Err(ModelError::NonFiniteLogits { row, column });
-        }
-    }
-    Ok(())
-}
-
-/// Rows of `per_slot` picked by `row_slot`.
-fn expand(per_slot: &Array2<f32>, row_slot: &[usize]) -> Logits {
-    let mut out = Array2::zeros((row_slot.len(), per_slot.ncols()));
-    for (mut dst, &s) in out.outer_iter_mut().zip(row_slot) {
-        dst.assign(&per_slot.row(s));
-    }
-    out
-}
-
 impl SequenceModel for OnnxModel {
     fn layout(&self) -> Layout {
         self.meta.layout()
@@ -432,18 +419,7 @@ impl SequenceModel for OnnxModel {
         let called = Instant::now();
         let before = self.timings.runtime;
         let d = self.meta.transition_dim;
-        if prefix.is_empty() || rows == 0 {
-            return Err(ModelError::InvalidCall(format!(
-                "begin needs a non-empty prefix and rows >= 1 (got {} tokens, {rows} rows)",
-                prefix.len()
-            )));
-        }
-        if max_window < d || max_window > self.meta.block_size {
-            return Err(ModelError::InvalidCall(format!(
-                "max_window {max_window} must be between one transition ({d}) and block_size {}",
-                self.meta.block_size
-            )));
-        }
+        check_begin(&self.meta, prefix, rows, max_window)?;
         self.check_tokens(0, prefix)?;
         self.beams = None;
         let start = window_start(prefix.len(), max_window, d);
@@ -505,18 +481,4 @@ impl SequenceModel for OnnxModel {
     fn timings(&self) -> ModelTimings {
         self.timings
     }
-}
-
-fn check_parents(parents: &[usize], rows: usize) -> Result<(), ModelError> {
-    if parents.is_empty() {
-        return Err(ModelError::InvalidCall(
-            "reorder needs at least one parent".into(),
-        ));
-    }
-    if let Some(&p) = parents.iter().find(|&&p| p >= rows) {
-        return Err(ModelError::InvalidCall(format!(
-            "reorder parent {p} is out of range (batch has {rows} rows)"
-        )));
-    }
-    Ok(())
 }

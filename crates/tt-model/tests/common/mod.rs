@@ -87,3 +87,29 @@ impl Rng {
         (self.next() % n as u64) as usize
     }
 }
+
+/// The small model's bins per dimension.
+pub const V: u32 = 10;
+
+/// Random tokens of the small model (V = 10): mostly bins, sometimes the stop token.
+pub fn random_window(rng: &mut Rng, len: usize) -> Vec<u32> {
+    // Mostly bins, sometimes the stop token, to cover its embedding row too.
+    (0..len)
+        .map(|_| {
+            if rng.below(12) == 0 {
+                V
+            } else {
+                rng.below(V as usize) as u32
+            }
+        })
+        .collect()
+}
+
+/// Largest absolute difference of two equally long slices.
+pub fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}

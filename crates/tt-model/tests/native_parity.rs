@@ -1,0 +1,157 @@
+//! The native model against independent references: PyTorch's forward pass of TT's model code
+//! (`tt.reference_logits`, computed by the Python side during the test), and TT's full-window
+//! forward pass with TT's cropping, run by ONNX Runtime on the exported prefill graph (itself
+//! checked against PyTorch at export), after crops, reorders, duplicates and pruning steps.
+
+mod common;
+
+use common::{max_diff, random_window, reference_logits, small_model, Rng, V};
+use ndarray::Array2;
+use tt_model::{
+    window_start, ModelError, NativeModel, NativeOptions, OnnxModel, OnnxOptions, SequenceModel,
+    Token,
+};
+
+const D: usize = 7;
+
+#[test]
+fn native_logits_equal_pytorch() {
+    let dir = small_model();
+    let mut model = NativeModel::load(dir, NativeOptions::default()).expect("load");
+    let mut rng = Rng(11);
+    let windows: Vec<Vec<Token>> = [1usize, 5, 7, 8, 20, 33, 69]
+        .iter()
+        .map(|&l| random_window(&mut rng, l))
+        .collect();
+    let reference = reference_logits(dir, &windows);
+    let mut worst = 0.0f32;
+    for (w, want) in windows.iter().zip(&reference) {
+        // The whole window as one re-fill, then one step per token from its first token.
+        let whole = model.begin(w, 1, 69).expect("begin");
+        worst = worst.max(max_diff(
+            whole.row(0).as_slice().unwrap(),
+            &want[w.len() - 1],
+        ));
+        let mut logits = model.begin(&w[..1], 2, 69).expect("begin");
+        worst = worst.max(max_diff(logits.row(1).as_slice().unwrap(), &want[0]));
+        for (p, &t) in w.iter().enumerate().skip(1) {
+            logits = model.step(&[t, t]).expect("step");
+            worst = worst.max(max_diff(logits.row(1).as_slice().unwrap(), &want[p]));
+        }
+    }
+    eprintln!("native vs PyTorch: max |diff| {worst:.3e}");
+    assert!(worst <= 1e-5, "native vs PyTorch max |diff| = {worst}");
+}
+
+/// TT's way, on ONNX Runtime: for every row, the full cropped window, last position.
+fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) -> Array2<f32> {
+    let mut out = Array2::zeros((histories.len(), V as usize + 1));
+    for (r, h) in histories.iter().enumerate() {
+        let w = &h[window_start(h.len(), max_window, D)..];
+        let l = model.forward_windows(&[w]).expect("forward");
+        out.row_mut(r).assign(&l[0].row(w.len() - 1));
+    }
+    out
+}
+
+/// Steps, crops every 7 tokens, reorders with duplicates and prunes in the step; returns the
+/// largest difference from TT's uncropped-window reference.
+fn scenario(options: NativeOptions, seed: u64) -> f32 {
+    let mut model = NativeModel::load(small_model(), options).expect("load");
+    let mut reference = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
+    let max_window = 3 * D - 1;
+    let mut rng = Rng(seed);
+    let prefix = random_window(&mut rng, 2 * D + 3);
+    let mut hist: Vec<Vec<Token>> = vec![prefix.clone(); 4];
+    let logits = model.begin(&prefix, 4, max_window).expect("begin");
+    let want = uncached(&mut reference, &hist, max_window);
+    let mut worst = max_diff(logits.as_slice().unwrap(), want.as_slice().unwrap());
+    for step in 0..45 {
+        if step % 6 == 5 {
+            let rows = hist.len();
+            let n = 3 + rng.below(4);
+            let parents: Vec<usize> = (0..n)
+                .map(|i| if i % 3 == 0 { 0 } else { rng.below(rows) })
+                .collect();
+            model.reorder(&parents).expect("reorder");
+            hist = parents.iter().map(|&p| hist[p].clone()).collect();
+        }
+        // Tokens from a small set so that siblings often sample the same one.
+        let tokens: Vec<Token> = (0..hist.len()).map(|_| rng.below(3) as Token).collect();
+        for (h, &t) in hist.iter_mut().zip(&tokens) {
+            h.push(t);
+        }
+        let logits = if step % 4 == 3 {
+            let keep: Vec<usize> = (0..hist.len()).rev().step_by(2).chain([0]).collect();
+            let l = model
+                .step_and_reorder(&tokens, &keep)
+                .expect("step_and_reorder");
+            hist = keep.iter().map(|&p| hist[p].clone()).collect();
+            l
+        } else {
+            model.step(&tokens).expect("step")
+        };
+        let want = uncached(&mut reference, &hist, max_window);
+        worst = worst.max(max_diff(
+            logits.as_slice().unwrap(),
+            want.as_slice().unwrap(),
+        ));
+        for (r, h) in hist.iter().enumerate() {
+            assert_eq!(
+                model.history(r),
+                &h[..],
+                "history of row {r} after step {step}"
+            );
+        }
+    }
+    worst
+}
+
+#[test]
+fn native_decoding_equals_uncached_tt_cropping() {
+    for dedup in [true, false] {
+        for seed in [1, 2, 3] {
+            let options = NativeOptions {
+                deduplicate: dedup,
+                ..NativeOptions::default()
+            };
+            let worst = scenario(options, seed);
+            eprintln!("dedup {dedup}, seed {seed}: max |diff| {worst:.3e}");
+            assert!(
+                worst <= 1e-5,
+                "dedup {dedup}, seed {seed}: max |diff| = {worst}"
+            );
+        }
+    }
+}
+
+#[test]
+fn native_model_hash_is_the_onnx_models() {
+    let native = NativeModel::load(small_model(), NativeOptions::default()).expect("load");
+    let onnx = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
+    assert_eq!(native.model_hash(), onnx.model_hash());
+}
+
+#[test]
+fn a_model_without_weights_is_refused_with_the_reason() {
+    let dst = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("tt-format3-native");
+    let _ = std::fs::remove_dir_all(&dst);
+    std::fs::create_dir_all(&dst).unwrap();
+    for f in ["prefill.onnx", "decode.onnx", "extend.onnx"] {
+        std::fs::copy(small_model().join(f), dst.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(small_model().join("model.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["format_version"] = 3.into();
+    v.as_object_mut().unwrap().remove("weights");
+    std::fs::write(dst.join("model.json"), v.to_string()).unwrap();
+    match NativeModel::load(&dst, NativeOptions::default()) {
+        Err(ModelError::Load { path, reason }) => {
+            assert!(path.ends_with("model.json"), "{path}");
+            assert!(reason.contains("no weights file"), "{reason}");
+        }
+        other => panic!("expected a load error, got {other:?}"),
+    }
+    // ONNX Runtime still runs it.
+    OnnxModel::load(&dst, OnnxOptions::default()).expect("format 3 loads with ONNX Runtime");
+}
