@@ -27,10 +27,12 @@ mod common;
 
 use common::reference::{tt_reference_median, ReferenceSettings};
 
+use common::shipped::Timed;
 use decoders::{build_decoder, Decoder, PlanRng, Timings, ValueHeads};
 use rand::{RngExt, SeedableRng};
 use tt_model::{
-    Discretizer, ModelTimings, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token,
+    Discretizer, ModelTimings, NativeModel, NativeOptions, OnnxModel, OnnxOptions, RefillStrategy,
+    SequenceModel, Token,
 };
 
 const K: usize = 17;
@@ -203,6 +205,10 @@ fn main() {
 
 /// The rows of the before/after table: the re-fill of before the prefix tree, the prefix tree
 /// one token per step, and today's default (the prefix tree in extend passes).
+/// The native rows: the model computed in Rust, keys and values in a segment tree (on one
+/// thread, and on the bench's thread count).
+const NATIVE: &str = "native: segment tree, tree attention";
+
 const VARIANTS: [&str; 3] = [
     "before: shared-prefix re-fill, single-token steps",
     "prefix tree, single-token steps",
@@ -261,6 +267,41 @@ fn before_after(
             _ => {}
         }
     }
+    let threads = model.options().intra_threads;
+    let mut native = None;
+    for th in if threads > 1 {
+        vec![1, threads]
+    } else {
+        vec![1]
+    } {
+        let options = NativeOptions {
+            threads: th,
+            ..NativeOptions::default()
+        };
+        match NativeModel::load(model.dir(), options) {
+            Ok(mut nm) => {
+                let (t, m, n) = time_plans(&mut nm, "beam", search, prefixes);
+                let (tp, _, _) = time_plans(&mut nm, "pbs", search, prefixes);
+                let share = pbs_scoring_share(&mut nm, search, prefixes);
+                let rows = (m.prefill_tokens + m.decode_rows) as f64 / n as f64;
+                let calls = (m.prefill_runs + m.decode_runs) as f64 / n as f64;
+                let per = |d: std::time::Duration| d.as_secs_f64() / n as f64;
+                println!(
+                    "| {NATIVE}, {th} thread{} | {t:.4} | {rows:.0} | {calls:.0} | {:.3} / {:.3} / - | {:.3} | {tp:.4} | {:.2}% |",
+                    if th > 1 { "s" } else { "" },
+                    per(m.prefill_time),
+                    per(m.decode_time),
+                    per(m.host),
+                    100.0 * share
+                );
+                native = Some((t, m, n));
+            }
+            Err(e) => {
+                println!("\n{NATIVE}: not run ({e})");
+                break;
+            }
+        }
+    }
     let (t, m, n) = beam_after;
     let per_step = scale(&m, n);
     let (floor, compute, memory) = common::floor::floor(&meta, &per_step, rates);
@@ -287,12 +328,31 @@ fn before_after(
         );
         println!("ratio to TT's reference planner: {:.1}x", tt / t);
     }
+    if let Some((tn, m, n)) = native {
+        let (floor, compute, memory) = common::floor::floor(&meta, &scale(&m, n), rates);
+        println!(
+            "native ({threads} threads): {:.2}x faster than before, {:.2}x than the ONNX default",
+            beam_before / tn,
+            t / tn
+        );
+        println!(
+            "floor of the native step: {floor:.4} s (FLOPs {compute:.4} s, cache reads {memory:.4} s)"
+        );
+        println!("ratio to the floor (native): {:.1}x", tn / floor);
+        if let Some(tt) = tt {
+            println!("ratio to TT's reference planner (native): {:.1}x", tt / tn);
+        }
+    }
     variant(model, 2);
 }
 
 /// The share of a PBS planning step spent in the decoder's own work and the QP (scoring,
 /// solver), the rest being the model and the search loop.
-fn pbs_scoring_share(model: &mut OnnxModel, search: &toml::Table, prefixes: &[Vec<Token>]) -> f64 {
+fn pbs_scoring_share<M: Timed>(
+    model: &mut M,
+    search: &toml::Table,
+    prefixes: &[Vec<Token>],
+) -> f64 {
     let heads = common::shipped::heads(model);
     let mut d = build_decoder("pbs", search.clone()).unwrap();
     let (mut own, mut total) = (0.0, 0.0);

@@ -7,7 +7,9 @@ use locomotion::{assets_dir_from_env, make_env, EnvId, StepOutcome};
 use rand::SeedableRng;
 use std::path::Path;
 use std::time::Instant;
-use tt_model::{Discretizer, ModelTimings, OnnxModel, SequenceModel, Token};
+use tt_model::{
+    Discretizer, ModelMetadata, ModelTimings, NativeModel, OnnxModel, SequenceModel, Token,
+};
 
 /// The decoder parameters of TT's search for a dataset (horizon, beam width; n_expand 2,
 /// context 5, cdf_act 0.6 are TT's locomotion defaults and this project's).
@@ -17,10 +19,36 @@ pub fn search_table(horizon: usize, beam_width: usize) -> toml::Table {
         .expect("a valid table")
 }
 
+/// A model the benches time: its metadata, and counters that can be zeroed.
+pub trait Timed: SequenceModel {
+    /// The model's `model.json`.
+    fn meta(&self) -> &ModelMetadata;
+    /// Zeroes the counters of [`SequenceModel::timings`].
+    fn reset(&mut self);
+}
+
+impl Timed for OnnxModel {
+    fn meta(&self) -> &ModelMetadata {
+        self.metadata()
+    }
+    fn reset(&mut self) {
+        self.reset_timings()
+    }
+}
+
+impl Timed for NativeModel {
+    fn meta(&self) -> &ModelMetadata {
+        self.metadata()
+    }
+    fn reset(&mut self) {
+        self.reset_timings()
+    }
+}
+
 /// The value heads of `model` (its bin edges and calibration temperatures).
-pub fn heads(model: &OnnxModel) -> ValueHeads {
-    let meta = model.metadata();
-    let layout = model.layout();
+pub fn heads(model: &impl Timed) -> ValueHeads {
+    let meta = model.meta();
+    let layout = meta.layout();
     let disc = Discretizer::from_metadata(meta).expect("the model's discretizer");
     ValueHeads::from_edges(
         disc.edges(layout.reward_index()).unwrap(),
@@ -65,15 +93,15 @@ pub fn steady_prefixes(
 
 /// Median seconds per planning step of `decoder` over `prefixes` (one plan each, seeded by its
 /// index), and the model's counters summed over them.
-pub fn time_plans(
-    model: &mut OnnxModel,
+pub fn time_plans<M: Timed>(
+    model: &mut M,
     decoder: &str,
     search: &toml::Table,
     prefixes: &[Vec<Token>],
 ) -> (f64, ModelTimings, usize) {
     let heads = heads(model);
     let mut d = build_decoder(decoder, search.clone()).unwrap();
-    model.reset_timings();
+    model.reset();
     let mut times = Vec::new();
     for (i, prefix) in prefixes.iter().enumerate() {
         let mut rng = PlanRng::seed_from_u64(i as u64);

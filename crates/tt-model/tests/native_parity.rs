@@ -155,3 +155,59 @@ fn a_model_without_weights_is_refused_with_the_reason() {
     // ONNX Runtime still runs it.
     OnnxModel::load(&dst, OnnxOptions::default()).expect("format 3 loads with ONNX Runtime");
 }
+
+/// Every step's logits of a 48-row search (crops, reorders with duplicates) at `threads`.
+fn logits_at(threads: usize, seed: u64) -> Vec<Vec<f32>> {
+    let options = NativeOptions {
+        threads,
+        deduplicate: false,
+        ..NativeOptions::default()
+    };
+    let mut model = NativeModel::load(small_model(), options).expect("load");
+    let mut rng = Rng(seed);
+    let prefix = random_window(&mut rng, 2 * D + 3);
+    let mut out = vec![
+        model
+            .begin(&prefix, 48, 3 * D - 1)
+            .expect("begin")
+            .into_raw_vec_and_offset()
+            .0,
+    ];
+    for step in 0..20 {
+        if step % 5 == 4 {
+            let parents: Vec<usize> = (0..48).map(|_| rng.below(48)).collect();
+            model.reorder(&parents).expect("reorder");
+        }
+        let tokens: Vec<Token> = (0..48).map(|_| rng.below(V as usize) as Token).collect();
+        out.push(
+            model
+                .step(&tokens)
+                .expect("step")
+                .into_raw_vec_and_offset()
+                .0,
+        );
+    }
+    out
+}
+
+#[test]
+fn native_logits_do_not_depend_on_the_thread_count() {
+    // Reference: the same search on one thread. Bit for bit, so that a run's records depend
+    // on its config only; the first differing value is named.
+    let one = logits_at(1, 5);
+    for threads in [2, 3] {
+        let many = logits_at(threads, 5);
+        for (step, (a, b)) in one.iter().zip(&many).enumerate() {
+            if let Some(i) = a
+                .iter()
+                .zip(b)
+                .position(|(x, y)| x.to_bits() != y.to_bits())
+            {
+                panic!(
+                    "{threads} threads: step {step}, logit {i} is {} against {} on one thread",
+                    b[i], a[i]
+                );
+            }
+        }
+    }
+}

@@ -5,11 +5,18 @@
 //! The arithmetic is TT's (`models/tt/model.py`): pre-LayerNorm blocks, causal attention in
 //! which no position attends to a value token, exact (erf) GELU, final LayerNorm and the
 //! per-position head. Only the order of float sums differs from the exported graphs.
+//!
+//! A pass's items are independent (each reads only segments computed before the pass, and its
+//! own tokens), so a pass splits its items over the threads, each part running every layer on
+//! its own rows. Each row is computed the same way whatever part it is in, so the numbers do
+//! not depend on the number of threads.
 
 use super::tree::Tree;
 use super::weights::{Linear, Norm, Weights};
 use crate::Token;
-use ndarray::{s, Array2, ArrayView2};
+use ndarray::linalg::general_mat_mul;
+use ndarray::{s, Array2, ArrayView2, ArrayViewMut2};
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::ops::Range;
 
@@ -38,18 +45,39 @@ pub(crate) struct Counts {
     pub rows: u64,
     /// Positions the rows attended to, summed.
     pub attended: u64,
-    /// Cached positions read from memory: once per segment and pass for all the rows below it.
+    /// Cached positions read from memory: once per segment and part for all the rows below it.
     pub positions_read: u64,
+}
+
+impl Counts {
+    fn add(&mut self, o: Counts) {
+        self.rows += o.rows;
+        self.attended += o.attended;
+        self.positions_read += o.positions_read;
+    }
 }
 
 const LN_EPS: f32 = 1e-5;
 
+/// Rows of an attention read below which it runs as dot products rather than a matrix product
+/// (whose packing costs more than it saves for a row or two). The two round differently, so
+/// the choice counts the readers of the whole pass: it depends on the tree, never on how the
+/// pass is split over threads.
+const GEMM_MIN_ROWS: usize = 4;
+
+/// Rows per part below which a pass is not split.
+const MIN_ROWS_PER_PART: usize = 16;
+
 fn layer_norm(x: &Array2<f32>, n: &Norm) -> Array2<f32> {
     let mut out = x.clone();
-    let e = x.ncols() as f32;
-    for mut row in out.outer_iter_mut() {
-        let mean = row.sum() / e;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / e;
+    let e = x.ncols();
+    for row in out
+        .as_slice_mut()
+        .expect("standard layout")
+        .chunks_exact_mut(e)
+    {
+        let mean = row.iter().sum::<f32>() / e as f32;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / e as f32;
         let inv = 1.0 / (var + LN_EPS).sqrt();
         for ((v, w), b) in row.iter_mut().zip(&n.weight).zip(&n.bias) {
             *v = (*v - mean) * inv * w + b;
@@ -58,22 +86,46 @@ fn layer_norm(x: &Array2<f32>, n: &Norm) -> Array2<f32> {
     out
 }
 
-fn linear(x: ArrayView2<f32>, l: &Linear) -> Array2<f32> {
-    let mut y = x.dot(&l.weight.t());
-    for mut row in y.outer_iter_mut() {
-        for (v, b) in row.iter_mut().zip(&l.bias) {
-            *v += b;
-        }
+/// `erf(x)` as a rational function of `x` on [-4, 4] (outside, erf is ±1 in f32), the form
+/// Eigen and XLA evaluate it in: a few multiplies and adds that the compiler vectorises (plain
+/// operations: `mul_add` is a library call without FMA in the target features), within
+/// 5e-7 of `libm::erff` (4 ulp at 1; tested below), where a call to `erff` per element cost as much as a
+/// fifth of the products of a one-token step.
+fn erf(x: f32) -> f32 {
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let mut p = x2 * -2.726_142_3e-10 + 2.770_681_4e-8;
+    p = x2 * p + -2.101_024e-6;
+    p = x2 * p + -5.692_506_4e-5;
+    p = x2 * p + -7.349_906_3e-4;
+    p = x2 * p + -2.954_6e-3;
+    p = x2 * p + -1.609_603_3e-2;
+    let mut q = x2 * -1.456_607_2e-5 + -2.133_740_6e-4;
+    q = x2 * q + -1.682_827e-3;
+    q = x2 * q + -7.373_329_4e-3;
+    q = x2 * q + -1.426_474e-2;
+    x * p / q
+}
+
+/// `x W^T + b`, optionally followed by TT's exact GELU.
+fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool) -> Array2<f32> {
+    let out = l.weight_t.ncols();
+    let mut y = Array2::zeros((x.nrows(), out));
+    general_mat_mul(1.0, &x, &l.weight_t, 0.0, &mut y);
+    let data = y.as_slice_mut().expect("standard layout");
+    for row in data.chunks_exact_mut(out) {
+        row.iter_mut().zip(&l.bias).for_each(|(v, b)| *v += b);
+    }
+    if gelu {
+        data.iter_mut()
+            .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
     }
     y
 }
 
-fn gelu(x: &mut Array2<f32>) {
-    x.mapv_inplace(|v| 0.5 * v * (1.0 + libm::erff(v * std::f32::consts::FRAC_1_SQRT_2)));
-}
-
 /// `sum a[i] b[i]` in eight lanes, so that the compiler vectorises it.
-fn dot(a: &[f32], b: &[f32]) -> f32 {
+fn dot(a: &[f32], b: ndarray::ArrayView1<f32>) -> f32 {
+    let b = b.to_slice().expect("a key row is contiguous");
     let mut acc = [0.0f32; 8];
     let (ac, ar) = a.split_at(a.len() / 8 * 8);
     let (bc, br) = b.split_at(ac.len());
@@ -86,162 +138,301 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// The rows of a pass: for every new token its item, window position and embedding input.
+/// The rows of a part: for every new token its item and window position; item `i`'s rows
+/// are `first[i]..first[i + 1]`.
 struct Rows {
-    item: Vec<usize>,
     pos: Vec<usize>,
     first: Vec<usize>,
 }
 
 fn rows_of(tree: &Tree, items: &[Item]) -> Rows {
     let mut r = Rows {
-        item: Vec::new(),
         pos: Vec::new(),
         first: Vec::with_capacity(items.len() + 1),
     };
-    for (i, it) in items.iter().enumerate() {
-        r.first.push(r.item.len());
+    for it in items {
+        r.first.push(r.pos.len());
         let seg = &tree.segs[it.seg];
-        for j in it.start..seg.tokens.len() {
-            r.item.push(i);
-            r.pos.push(seg.pos0 + j);
-        }
+        r.pos
+            .extend((it.start..seg.tokens.len()).map(|j| seg.pos0 + j));
     }
-    r.first.push(r.item.len());
+    r.first.push(r.pos.len());
     r
 }
 
 fn embed(w: &Weights, d: Dims, tree: &Tree, items: &[Item], rows: &Rows) -> Array2<f32> {
     let mut x = Array2::zeros((rows.pos.len(), d.embd));
-    for (n, mut out) in x.outer_iter_mut().enumerate() {
-        let it = items[rows.item[n]];
+    for (i, it) in items.iter().enumerate() {
         let seg = &tree.segs[it.seg];
-        let p = rows.pos[n];
-        let tok: Token = seg.tokens[p - seg.pos0];
-        let idx = if tok as usize == d.vocab {
-            d.vocab * d.transition
-        } else {
-            tok as usize + (p % d.transition) * d.vocab
-        };
-        out.assign(&(&w.tok_emb.row(idx) + &w.pos_emb.row(p)));
+        for n in rows.first[i]..rows.first[i + 1] {
+            let p = rows.pos[n];
+            let tok: Token = seg.tokens[p - seg.pos0];
+            let idx = if tok as usize == d.vocab {
+                d.vocab * d.transition
+            } else {
+                tok as usize + (p % d.transition) * d.vocab
+            };
+            x.row_mut(n)
+                .assign(&(&w.tok_emb.row(idx) + &w.pos_emb.row(p)));
+        }
     }
     x
 }
 
-/// The segments a pass's rows read, in the order their sums run: every ancestor segment once
-/// with the rows of all items below it (root first), then each item's own segment with its
-/// rows. A segment's keys and values are read once per entry, whatever its number of rows.
-type Plan = Vec<(usize, Vec<Range<usize>>)>;
-
-fn plan(tree: &Tree, items: &[Item], rows: &Rows) -> Plan {
-    let mut groups: BTreeMap<(usize, usize), Vec<Range<usize>>> = BTreeMap::new();
-    for (i, it) in items.iter().enumerate() {
-        for a in tree.ancestors(it.seg) {
-            groups
-                .entry((tree.segs[a].pos0, a))
-                .or_default()
-                .push(rows.first[i]..rows.first[i + 1]);
-        }
-    }
-    let mut plan: Plan = groups.into_iter().map(|((_, a), r)| (a, r)).collect();
-    for (i, it) in items.iter().enumerate() {
-        let own = rows.first[i]..rows.first[i + 1];
-        plan.push((it.seg, std::iter::once(own).collect()));
-    }
-    plan
+/// Where a row's keys and values are: a segment computed before the pass (positions
+/// `from..to` of it), or the part's own new rows (`base` is the part row of window position
+/// `from`).
+#[derive(Clone, Copy)]
+enum Source {
+    Tree { seg: usize },
+    New { base: usize },
 }
 
-/// The attention of one layer: scores of every row against every position of its chain, a
-/// softmax over the allowed ones (causal, no value token), and the weighted values.
+/// The reads of a part's attention, in the order its sums run: every segment computed before
+/// the pass once with the rows of all items below it (root first), then each item's own new
+/// rows. A segment's keys and values are read once per entry, whatever its number of rows.
+struct Plan {
+    entries: Vec<Entry>,
+}
+
+/// One read of a plan.
+struct Entry {
+    src: Source,
+    /// The window positions read.
+    span: Range<usize>,
+    /// The part's rows that read them.
+    rows: Vec<Range<usize>>,
+    /// Whether it runs as a matrix product (decided by all the pass's readers, not the
+    /// part's: [`Readers`]).
+    gemm: bool,
+}
+
+/// Segments computed before the pass by (first position, id), with their spans and readers.
+type Groups = BTreeMap<(usize, usize), (Range<usize>, Vec<Range<usize>>)>;
+
+/// Rows of the whole pass (all parts) that read each segment computed before it.
+type Readers = std::collections::HashMap<usize, usize>;
+
+fn readers(tree: &Tree, items: &[Item]) -> Readers {
+    let mut r = Readers::new();
+    for it in items {
+        let n = tree.segs[it.seg].tokens.len() - it.start;
+        for a in tree.ancestors(it.seg) {
+            *r.entry(a).or_default() += n;
+        }
+        if it.start > 0 {
+            *r.entry(it.seg).or_default() += n;
+        }
+    }
+    r
+}
+
+fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &Readers) -> Plan {
+    let mut groups = Groups::new();
+    let mut own = Vec::with_capacity(items.len());
+    for (i, it) in items.iter().enumerate() {
+        let mine = rows.first[i]..rows.first[i + 1];
+        let sg = &tree.segs[it.seg];
+        for a in tree.ancestors(it.seg) {
+            let s = &tree.segs[a];
+            groups
+                .entry((s.pos0, a))
+                .or_insert_with(|| (s.pos0..s.pos0 + s.tokens.len(), Vec::new()))
+                .1
+                .push(mine.clone());
+        }
+        if it.start > 0 {
+            // the item's segment had tokens before this pass: a private prefix of its rows
+            groups
+                .entry((sg.pos0, it.seg))
+                .or_insert_with(|| (sg.pos0..sg.pos0 + it.start, Vec::new()))
+                .1
+                .push(mine.clone());
+        }
+        let from = sg.pos0 + it.start;
+        let gemm = mine.len() >= GEMM_MIN_ROWS;
+        own.push(Entry {
+            src: Source::New { base: mine.start },
+            span: from..from + mine.len(),
+            rows: vec![mine],
+            gemm,
+        });
+    }
+    let mut entries: Vec<_> = groups
+        .into_iter()
+        .map(|((_, seg), (span, rows))| Entry {
+            src: Source::Tree { seg },
+            span,
+            rows,
+            gemm: readers[&seg] >= GEMM_MIN_ROWS,
+        })
+        .collect();
+    entries.extend(own);
+    Plan { entries }
+}
+
+/// One part's attention for one layer: scores of every row against every position of its
+/// chain, a softmax over the allowed ones (causal, no value token), and the weighted values.
 struct Attention<'a> {
     d: Dims,
     tree: &'a Tree,
     layer: usize,
     rows: &'a Rows,
     plan: &'a Plan,
+    /// This layer's `[rows, 3E]` queries, keys and values of the part's rows.
+    qkv: &'a Array2<f32>,
     /// Width of a row's score buffer per head (largest position + 1).
     width: usize,
+    /// Whether a row may attend to each window position `0..width` (not a value token).
+    mask: &'a [bool],
 }
 
 impl Attention<'_> {
-    fn allowed(&self, p: usize) -> bool {
-        p % self.d.transition != self.d.transition - 1
+    /// The keys (`value` false) or values of `src` at the window positions `span`, `[len, E]`.
+    fn block(&self, src: Source, span: &Range<usize>, value: bool) -> ArrayView2<'_, f32> {
+        let e = self.d.embd;
+        match src {
+            Source::Tree { seg } => {
+                let sg = &self.tree.segs[seg];
+                let buf = if value {
+                    &sg.values[self.layer]
+                } else {
+                    &sg.keys[self.layer]
+                };
+                let from = (span.start - sg.pos0) * e;
+                ArrayView2::from_shape((span.len(), e), &buf[from..from + span.len() * e])
+                    .expect("segment span")
+            }
+            Source::New { base } => {
+                let off = if value { 2 * e } else { e };
+                self.qkv.slice(s![base..base + span.len(), off..off + e])
+            }
+        }
     }
 
-    /// The positions of segment `seg` that row `n` attends to (before the value mask).
-    fn span(&self, seg: usize, n: usize) -> Range<usize> {
-        let sg = &self.tree.segs[seg];
-        let computed = sg.keys[self.layer].len() / self.d.embd;
-        sg.pos0..(self.rows.pos[n] + 1).min(sg.pos0 + computed)
-    }
-
-    fn scores(&self, qkv: &Array2<f32>, counts: &mut Counts) -> Vec<f32> {
+    fn run(&self, counts: &mut Counts) -> Array2<f32> {
         let (h_n, e) = (self.d.heads, self.d.embd);
         let hd = e / h_n;
+        let n_rows = self.rows.pos.len();
         let scale = 1.0 / (hd as f32).sqrt();
-        let mut scores = vec![0.0f32; self.rows.pos.len() * h_n * self.width];
-        for (seg, ranges) in self.plan {
-            let sg = &self.tree.segs[*seg];
-            let keys = &sg.keys[self.layer];
-            if self.layer == 0 {
-                counts.positions_read += (keys.len() / e) as u64;
+        let stride = h_n * self.width;
+        if self.layer == 0 {
+            for en in &self.plan.entries {
+                if let Source::Tree { .. } = en.src {
+                    counts.positions_read += en.span.len() as u64;
+                }
             }
+            counts.attended += self.rows.pos.iter().map(|&p| (p + 1) as u64).sum::<u64>();
+        }
+        // Scores: per entry and head, the rows' queries against the entry's keys in one
+        // product (a shared segment's keys are read once for all its rows). Positions a row
+        // may not attend to are written too and dropped by the softmax.
+        let mut probs = vec![0.0f32; n_rows * stride];
+        let (mut a_buf, mut c_buf) = (Vec::new(), Vec::new());
+        for Entry {
+            src,
+            span,
+            rows: ranges,
+            gemm,
+        } in &self.plan.entries
+        {
+            let rows: Vec<usize> = ranges.iter().flat_map(Clone::clone).collect();
+            let (g, len) = (rows.len(), span.len());
+            let keys = self.block(*src, span, false);
             for h in 0..h_n {
-                for n in ranges.iter().flat_map(Clone::clone) {
-                    let q = &qkv.row(n).to_slice().expect("standard layout")[h * hd..][..hd];
-                    let out = &mut scores[(n * h_n + h) * self.width..][..self.width];
-                    for p in self.span(*seg, n).filter(|&p| self.allowed(p)) {
-                        out[p] = dot(q, &keys[(p - sg.pos0) * e + h * hd..][..hd]) * scale;
+                let k = keys.slice(s![.., h * hd..(h + 1) * hd]);
+                if !gemm {
+                    // a private segment: one row's dot products, no product set-up
+                    for &n in &rows {
+                        let q = self.qkv.row(n);
+                        let q = &q.to_slice().expect("standard layout")[h * hd..][..hd];
+                        let out = &mut probs[n * stride + h * self.width + span.start..][..len];
+                        for (o, kr) in out.iter_mut().zip(k.outer_iter()) {
+                            *o = dot(q, kr) * scale;
+                        }
                     }
+                    continue;
+                }
+                a_buf.clear();
+                for &n in &rows {
+                    let q = self.qkv.row(n);
+                    a_buf
+                        .extend_from_slice(&q.to_slice().expect("standard layout")[h * hd..][..hd]);
+                }
+                c_buf.resize(g * len, 0.0);
+                let q = ArrayView2::from_shape((g, hd), &a_buf[..]).expect("queries");
+                let mut c = ArrayViewMut2::from_shape((g, len), &mut c_buf[..]).expect("scores");
+                general_mat_mul(scale, &q, &k.t(), 0.0, &mut c);
+                for (i, &n) in rows.iter().enumerate() {
+                    probs[n * stride + h * self.width + span.start..][..len]
+                        .copy_from_slice(&c_buf[i * len..(i + 1) * len]);
                 }
             }
         }
-        scores
-    }
-
-    /// Scores to probabilities, in place; masked positions become 0 and never reach `exp`.
-    fn softmax(&self, scores: &mut [f32], counts: &mut Counts) {
         for (n, &pn) in self.rows.pos.iter().enumerate() {
-            counts.attended += (pn + 1) as u64;
-            for h in 0..self.d.heads {
-                let row = &mut scores[(n * self.d.heads + h) * self.width..][..=pn];
-                let max = (0..=pn)
-                    .filter(|&p| self.allowed(p))
-                    .map(|p| row[p])
-                    .fold(f32::NEG_INFINITY, f32::max);
+            for h in 0..h_n {
+                let row = &mut probs[n * stride + h * self.width..][..=pn];
+                let mask = &self.mask[..=pn];
+                let max = row
+                    .iter()
+                    .zip(mask)
+                    .filter(|(_, &m)| m)
+                    .fold(f32::NEG_INFINITY, |a, (&v, _)| a.max(v));
                 let mut sum = 0.0f32;
-                for (p, v) in row.iter_mut().enumerate() {
-                    *v = if self.allowed(p) {
-                        (*v - max).exp()
-                    } else {
-                        0.0
-                    };
+                for (v, &m) in row.iter_mut().zip(mask) {
+                    *v = if m { (*v - max).exp() } else { 0.0 };
                     sum += *v;
                 }
                 let inv = 1.0 / sum;
                 row.iter_mut().for_each(|v| *v *= inv);
             }
         }
-    }
-
-    fn run(&self, qkv: &Array2<f32>, counts: &mut Counts) -> Array2<f32> {
-        let (h_n, e) = (self.d.heads, self.d.embd);
-        let hd = e / h_n;
-        let mut probs = self.scores(qkv, counts);
-        self.softmax(&mut probs, counts);
-        let mut y = Array2::<f32>::zeros((self.rows.pos.len(), e));
-        for (seg, ranges) in self.plan {
-            let sg = &self.tree.segs[*seg];
-            let values = &sg.values[self.layer];
+        // Values: per entry and head, the rows' probabilities times the entry's values, added
+        // to the rows' outputs in plan order.
+        let mut y = Array2::<f32>::zeros((n_rows, e));
+        for Entry {
+            src,
+            span,
+            rows: ranges,
+            gemm,
+        } in &self.plan.entries
+        {
+            let rows: Vec<usize> = ranges.iter().flat_map(Clone::clone).collect();
+            let (g, len) = (rows.len(), span.len());
+            let values = self.block(*src, span, true);
             for h in 0..h_n {
-                for n in ranges.iter().flat_map(Clone::clone) {
-                    let pr = &probs[(n * h_n + h) * self.width..][..self.width];
-                    let mut row = y.row_mut(n);
-                    let dst = &mut row.as_slice_mut().expect("standard layout")[h * hd..][..hd];
-                    for p in self.span(*seg, n).filter(|&p| self.allowed(p)) {
-                        let v = &values[(p - sg.pos0) * e + h * hd..][..hd];
-                        dst.iter_mut().zip(v).for_each(|(o, x)| *o += pr[p] * x);
+                let v = values.slice(s![.., h * hd..(h + 1) * hd]);
+                if !gemm {
+                    for &n in &rows {
+                        let pr = &probs[n * stride + h * self.width + span.start..][..len];
+                        let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
+                        let mut out = y.row_mut(n);
+                        let dst = &mut out.as_slice_mut().expect("standard layout")[h * hd..][..hd];
+                        for (&w, vr) in pr[..keep].iter().zip(v.outer_iter()) {
+                            let vr = vr.to_slice().expect("a value row is contiguous");
+                            dst.iter_mut().zip(vr).for_each(|(o, x)| *o += w * x);
+                        }
                     }
+                    continue;
+                }
+                a_buf.clear();
+                for &n in &rows {
+                    let pr = &probs[n * stride + h * self.width + span.start..][..len];
+                    // causal: a row never reads its item's later positions
+                    let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
+                    a_buf.extend_from_slice(&pr[..keep]);
+                    a_buf.resize(a_buf.len() + len - keep, 0.0);
+                }
+                c_buf.resize(g * hd, 0.0);
+                let pr = ArrayView2::from_shape((g, len), &a_buf[..]).expect("probabilities");
+                let mut c = ArrayViewMut2::from_shape((g, hd), &mut c_buf[..]).expect("outputs");
+                general_mat_mul(1.0, &pr, &v, 0.0, &mut c);
+                for (i, &n) in rows.iter().enumerate() {
+                    let mut out = y.row_mut(n);
+                    let dst = &mut out.as_slice_mut().expect("standard layout")[h * hd..][..hd];
+                    dst.iter_mut()
+                        .zip(&c_buf[i * hd..(i + 1) * hd])
+                        .for_each(|(o, x)| *o += x);
                 }
             }
         }
@@ -249,47 +440,48 @@ impl Attention<'_> {
     }
 }
 
-/// Runs `items` through the model, writing every new token's keys and values into its
-/// segment. Returns the logits after the last token of each item that asked for them, in item
-/// order, `[wanted, V + 1]`. Every ancestor of an item's segment must be computed already.
-pub(crate) fn forward(
-    w: &Weights,
-    d: Dims,
-    tree: &mut Tree,
-    items: &[Item],
-    counts: &mut Counts,
-) -> Array2<f32> {
+/// What a part computed: its rows' keys and values per layer (`[rows, E]` each), the logits
+/// it was asked for, and its counters.
+struct PartOut {
+    keys: Vec<Array2<f32>>,
+    values: Vec<Array2<f32>>,
+    logits: Array2<f32>,
+    counts: Counts,
+}
+
+/// Every layer for the rows of `items`, reading the tree only.
+fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &Readers) -> PartOut {
     let rows = rows_of(tree, items);
-    let n_rows = rows.pos.len();
-    counts.rows += n_rows as u64;
     let e = d.embd;
+    let mut counts = Counts {
+        rows: rows.pos.len() as u64,
+        ..Counts::default()
+    };
     let width = rows.pos.iter().max().map_or(0, |p| p + 1);
+    let plan = plan(tree, items, &rows, readers);
+    let mask: Vec<bool> = (0..width)
+        .map(|p| p % d.transition != d.transition - 1)
+        .collect();
     let mut x = embed(w, d, tree, items, &rows);
-    let plan = plan(tree, items, &rows);
+    let (mut keys, mut values) = (Vec::new(), Vec::new());
     for (layer, b) in w.blocks.iter().enumerate() {
-        let qkv = linear(layer_norm(&x, &b.ln1).view(), &b.qkv);
-        for (i, it) in items.iter().enumerate() {
-            let seg = &mut tree.segs[it.seg];
-            for n in rows.first[i]..rows.first[i + 1] {
-                let r = qkv.row(n);
-                let r = r.as_slice().expect("standard layout");
-                seg.keys[layer].extend_from_slice(&r[e..2 * e]);
-                seg.values[layer].extend_from_slice(&r[2 * e..3 * e]);
-            }
-        }
+        let qkv = linear(layer_norm(&x, &b.ln1).view(), &b.qkv, false);
         let att = Attention {
             d,
             tree,
             layer,
             rows: &rows,
             plan: &plan,
+            qkv: &qkv,
             width,
+            mask: &mask,
         };
-        let y = att.run(&qkv, counts);
-        x += &linear(y.view(), &b.proj);
-        let mut m = linear(layer_norm(&x, &b.ln2).view(), &b.fc);
-        gelu(&mut m);
-        x += &linear(m.view(), &b.out);
+        let y = att.run(&mut counts);
+        keys.push(qkv.slice(s![.., e..2 * e]).to_owned());
+        values.push(qkv.slice(s![.., 2 * e..3 * e]).to_owned());
+        x += &linear(y.view(), &b.proj, false);
+        let m = linear(layer_norm(&x, &b.ln2).view(), &b.fc, true);
+        x += &linear(m.view(), &b.out, false);
     }
     let wanted: Vec<usize> = items
         .iter()
@@ -297,8 +489,7 @@ pub(crate) fn forward(
         .filter(|(_, it)| it.logits)
         .map(|(i, _)| rows.first[i + 1] - 1)
         .collect();
-    let last = x.select(ndarray::Axis(0), &wanted);
-    let hf = layer_norm(&last, &w.ln_f);
+    let hf = layer_norm(&x.select(ndarray::Axis(0), &wanted), &w.ln_f);
     let mut logits = Array2::zeros((wanted.len(), d.vocab + 1));
     // rows at one position in the transition share a head matrix: one product per position
     for k in 0..d.transition {
@@ -308,10 +499,96 @@ pub(crate) fn forward(
         if at.is_empty() {
             continue;
         }
-        let part = hf.select(ndarray::Axis(0), &at).dot(&w.head[k].t());
+        let part = hf.select(ndarray::Axis(0), &at).dot(&w.head_t[k]);
         for (r, &i) in at.iter().enumerate() {
-            logits.slice_mut(s![i, ..]).assign(&part.row(r));
+            logits.row_mut(i).assign(&part.row(r));
         }
     }
-    logits
+    PartOut {
+        keys,
+        values,
+        logits,
+        counts,
+    }
+}
+
+/// Splits `items` into at most `parts` contiguous runs of about equal rows.
+fn split(tree: &Tree, items: &[Item], parts: usize) -> Vec<Range<usize>> {
+    let len = |it: &Item| tree.segs[it.seg].tokens.len() - it.start;
+    let total: usize = items.iter().map(len).sum();
+    let parts = parts.min(total / MIN_ROWS_PER_PART).max(1);
+    let mut out = Vec::with_capacity(parts);
+    let (mut start, mut acc) = (0, 0);
+    for (i, it) in items.iter().enumerate() {
+        acc += len(it);
+        if acc * parts >= total * (out.len() + 1) && out.len() + 1 < parts {
+            out.push(start..i + 1);
+            start = i + 1;
+        }
+    }
+    out.push(start..items.len());
+    out
+}
+
+/// Runs `items` through the model, writing every new token's keys and values into its
+/// segment. Returns the logits after the last token of each item that asked for them, in item
+/// order, `[wanted, V + 1]`. Every ancestor of an item's segment must be computed already, and
+/// no two items may share a segment.
+pub(crate) fn forward(
+    pool: Option<&rayon::ThreadPool>,
+    w: &Weights,
+    d: Dims,
+    tree: &mut Tree,
+    items: &[Item],
+    counts: &mut Counts,
+) -> Array2<f32> {
+    let parts = split(tree, items, pool.map_or(1, |p| p.current_num_threads()));
+    let readers = readers(tree, items);
+    let outs: Vec<PartOut> = match pool {
+        Some(pool) if parts.len() > 1 => {
+            let shared: &Tree = tree;
+            pool.install(|| {
+                parts
+                    .par_iter()
+                    .map(|r| run_part(w, d, shared, &items[r.clone()], &readers))
+                    .collect()
+            })
+        }
+        _ => parts
+            .iter()
+            .map(|r| run_part(w, d, tree, &items[r.clone()], &readers))
+            .collect(),
+    };
+    let mut logits = Vec::with_capacity(outs.len());
+    for (r, out) in parts.iter().zip(&outs) {
+        counts.add(out.counts);
+        let mut row = 0;
+        for it in &items[r.clone()] {
+            let seg = &mut tree.segs[it.seg];
+            let n = seg.tokens.len() - it.start;
+            for (l, (k, v)) in out.keys.iter().zip(&out.values).enumerate() {
+                let k = k.slice(s![row..row + n, ..]);
+                let v = v.slice(s![row..row + n, ..]);
+                seg.keys[l].extend(k.iter());
+                seg.values[l].extend(v.iter());
+            }
+            row += n;
+        }
+        logits.push(out.logits.view());
+    }
+    ndarray::concatenate(ndarray::Axis(0), &logits).expect("equal widths")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn erf_matches_libm() {
+        // Reference: libm's erff (a port of FreeBSD's msun), on a fine grid over [-6, 6].
+        let mut worst = 0.0f32;
+        for i in -60_000..=60_000 {
+            let x = i as f32 * 1e-4;
+            worst = worst.max((super::erf(x) - libm::erff(x)).abs());
+        }
+        assert!(worst < 5e-7, "max |erf - erff| = {worst}");
+    }
 }

@@ -26,6 +26,10 @@ use weights::Weights;
 /// How to run a model natively.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NativeOptions {
+    /// Threads one pass may use (its items split into parts of about equal rows). The
+    /// numbers are the same for every thread count: each row is computed the same way in any
+    /// part (`tests/native_parity.rs` checks 1 against 2 bit for bit).
+    pub threads: usize,
     /// Compute identical beams (same history) once. Exact: identical inputs, identical logits.
     pub deduplicate: bool,
     /// Check the files against the SHA-256 sums recorded in `model.json`.
@@ -35,6 +39,7 @@ pub struct NativeOptions {
 impl Default for NativeOptions {
     fn default() -> Self {
         Self {
+            threads: 2,
             deduplicate: true,
             verify_checksums: true,
         }
@@ -61,6 +66,8 @@ pub struct NativeModel {
     hash: String,
     options: NativeOptions,
     weights: Weights,
+    /// The pool of `options.threads` threads (`None` for one thread: passes run inline).
+    pool: Option<rayon::ThreadPool>,
     tree: Tree,
     beams: Option<Beams>,
     timings: ModelTimings,
@@ -83,6 +90,11 @@ impl NativeModel {
     /// Formats before 4 have no weights file and are refused with an error saying so.
     pub fn load(dir: impl AsRef<Path>, options: NativeOptions) -> Result<Self, ModelError> {
         let dir = dir.as_ref().to_path_buf();
+        if options.threads == 0 {
+            return Err(ModelError::InvalidCall(
+                "NativeOptions::threads must be >= 1".into(),
+            ));
+        }
         let (meta_bytes, meta) = files::read_metadata(&dir)?;
         let Some(wfile) = meta.weights.clone() else {
             return Err(load_err(
@@ -104,7 +116,17 @@ impl NativeModel {
         let wbytes = files::read_graph(&dir, &wfile, verify)?;
         let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref(), Some(&wbytes));
         let weights = Weights::parse(&wbytes.bytes, &wbytes.path, &meta)?;
+        let pool = if options.threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(options.threads)
+                .build()
+                .map_err(|e| ModelError::Runtime(format!("starting the native threads: {e}")))?;
+            Some(pool)
+        } else {
+            None
+        };
         Ok(Self {
+            pool,
             tree: Tree::new(meta.n_layer),
             meta,
             dir,
@@ -154,7 +176,9 @@ impl NativeModel {
     fn run(&mut self, items: &[Item], refill: bool) -> Array2<f32> {
         let started = Instant::now();
         let mut c = Counts::default();
-        let logits = forward::forward(&self.weights, self.dims(), &mut self.tree, items, &mut c);
+        let dims = self.dims();
+        let pool = self.pool.as_ref();
+        let logits = forward::forward(pool, &self.weights, dims, &mut self.tree, items, &mut c);
         let spent = started.elapsed();
         let t = &mut self.timings;
         t.runtime += spent;

@@ -11,7 +11,8 @@ use std::path::Path;
 pub(crate) struct Block {
     pub ln1: Norm,
     pub ln2: Norm,
-    /// Query, key and value projections stacked as rows `[3E, E]` (query first), biases `[3E]`.
+    /// Query, key and value projections side by side, `W^T` `[E, 3E]` (query first), biases
+    /// `[3E]`.
     pub qkv: Linear,
     pub proj: Linear,
     pub fc: Linear,
@@ -24,10 +25,20 @@ pub(crate) struct Norm {
     pub bias: Vec<f32>,
 }
 
-/// A linear map `y = x W^T + b` with `W` as PyTorch stores it, `[out, in]`.
+/// A linear map `y = x W^T + b`, kept as `W^T` (`[in, out]`, row-major) so that the matrix
+/// product reads it in rows (PyTorch stores `W` as `[out, in]`).
 pub(crate) struct Linear {
-    pub weight: Array2<f32>,
+    pub weight_t: Array2<f32>,
     pub bias: Vec<f32>,
+}
+
+impl Linear {
+    fn of(weight: Array2<f32>, bias: Vec<f32>) -> Self {
+        Self {
+            weight_t: weight.t().as_standard_layout().into_owned(),
+            bias,
+        }
+    }
 }
 
 /// Every weight of the model.
@@ -38,8 +49,8 @@ pub(crate) struct Weights {
     pub pos_emb: Array2<f32>,
     pub blocks: Vec<Block>,
     pub ln_f: Norm,
-    /// One `[V + 1, E]` matrix per position in a transition.
-    pub head: Vec<Array2<f32>>,
+    /// One `[E, V + 1]` matrix per position in a transition (TT's `[V + 1, E]`, transposed).
+    pub head_t: Vec<Array2<f32>>,
 }
 
 struct Reader<'a> {
@@ -83,10 +94,10 @@ impl Reader<'_> {
     }
 
     fn linear(&self, prefix: &str, out: usize, inp: usize) -> Result<Linear, ModelError> {
-        Ok(Linear {
-            weight: self.matrix(&format!("{prefix}.weight"), out, inp)?,
-            bias: self.tensor(&format!("{prefix}.bias"), &[out])?,
-        })
+        Ok(Linear::of(
+            self.matrix(&format!("{prefix}.weight"), out, inp)?,
+            self.tensor(&format!("{prefix}.bias"), &[out])?,
+        ))
     }
 
     fn block(&self, i: usize, e: usize) -> Result<Block, ModelError> {
@@ -96,16 +107,16 @@ impl Reader<'_> {
             self.linear(&format!("{p}.attn.key"), e, e)?,
             self.linear(&format!("{p}.attn.value"), e, e)?,
         );
-        let weight = ndarray::concatenate(
-            ndarray::Axis(0),
-            &[q.weight.view(), k.weight.view(), v.weight.view()],
+        let weight_t = ndarray::concatenate(
+            ndarray::Axis(1),
+            &[q.weight_t.view(), k.weight_t.view(), v.weight_t.view()],
         )
-        .expect("equal widths");
+        .expect("equal heights");
         let bias = [q.bias, k.bias, v.bias].concat();
         Ok(Block {
             ln1: self.norm(&format!("{p}.ln1"), e)?,
             ln2: self.norm(&format!("{p}.ln2"), e)?,
-            qkv: Linear { weight, bias },
+            qkv: Linear { weight_t, bias },
             proj: self.linear(&format!("{p}.attn.proj"), e, e)?,
             fc: self.linear(&format!("{p}.mlp.0"), 4 * e, e)?,
             out: self.linear(&format!("{p}.mlp.2"), e, 4 * e)?,
@@ -129,9 +140,12 @@ impl Weights {
                 .map(|i| r.block(i, e))
                 .collect::<Result<_, _>>()?,
             ln_f: r.norm("ln_f", e)?,
-            head: head
+            head_t: head
                 .chunks_exact(v1 * e)
-                .map(|m| Array2::from_shape_vec((v1, e), m.to_vec()).expect("checked shape"))
+                .map(|m| {
+                    let m = Array2::from_shape_vec((v1, e), m.to_vec()).expect("checked shape");
+                    m.t().as_standard_layout().into_owned()
+                })
                 .collect(),
         })
     }
