@@ -246,3 +246,29 @@ def test_decode_bench_writes_the_slot_and_profiles(exported):
     ms, per_op = measure(exported, batch=2, position=3, threads=1, reps=2)
     assert ms > 0 and any("MatMul" in op for op in per_op)
     assert "ScatterElements" not in per_op and "Split" not in per_op
+
+
+def test_add_weights_brings_format_3_to_4_keeping_the_graphs(exported, tmp_path):
+    """`tt.export --add-weights` on a format 3 directory: the graphs stay byte-equal, the weights
+    file is the state_dict, and model.json records the step; a format 4 model is refused."""
+    import shutil
+
+    model_dir = tmp_path / "m"
+    shutil.copytree(exported, model_dir)
+    (model_dir / WEIGHTS_FILE).unlink()
+    meta = json.loads((model_dir / "model.json").read_text())
+    meta["format_version"] = 3
+    del meta["weights"]
+    (model_dir / "model.json").write_text(json.dumps(meta))
+    graphs = {g: (model_dir / f"{g}.onnx").read_bytes() for g in GRAPHS}
+    r = run_cli("tt.export", "--model", str(model_dir), "--add-weights")
+    assert r.returncode == 0, r.stderr
+    new = json.loads((model_dir / "model.json").read_text())
+    assert new["format_version"] == 4 and new["graphs"] == meta["graphs"]
+    assert new["weights"]["sha256"] == sha256_file(model_dir / WEIGHTS_FILE)
+    assert new["previous_export"]["format_version"] == 3
+    assert new["previous_export"]["weights_check_max_abs_diff"] <= TOL
+    assert {g: (model_dir / f"{g}.onnx").read_bytes() for g in GRAPHS} == graphs
+    assert (model_dir / WEIGHTS_FILE).read_bytes() == (exported / WEIGHTS_FILE).read_bytes()
+    again = run_cli("tt.export", "--model", str(model_dir), "--add-weights")
+    assert again.returncode != 0 and "format 3" in again.stderr

@@ -403,14 +403,53 @@ def reexport(model_dir: Path | str) -> dict:
     return meta
 
 
+def add_weights(model_dir: Path | str) -> dict:
+    """Brings a format 3 model to format 4 without touching its graphs: writes WEIGHTS_FILE from
+    state.pt, after checking the existing graphs against the PyTorch forward of that state.pt
+    (so the weights are those the graphs compute), and records the change as a re-export does
+    (`previous_export`). The graphs and state.pt stay byte-equal."""
+    model_dir = Path(model_dir)
+    meta_path = model_dir / "model.json"
+    old = json.loads(meta_path.read_text())
+    if old.get("format_version") != 3:
+        raise ExportError(
+            f"{meta_path}: format_version {old.get('format_version')}; --add-weights takes a format 3 "
+            "model (re-export other formats without it)"
+        )
+    before = {g: sha256_file(model_dir / f"{g}.onnx") for g in GRAPHS}
+    model = load_state(model_dir / "state.pt")
+    worst = verify_graphs(model, model_dir)
+    export_weights(model, model_dir)
+    after = {g: sha256_file(model_dir / f"{g}.onnx") for g in GRAPHS}
+    if after != before or any(old["graphs"][g]["sha256"] != before[g] for g in GRAPHS):
+        raise ExportError(f"{model_dir}: the graphs differ from model.json's sha256s")
+    meta = {
+        **old,
+        "format_version": FORMAT_VERSION,
+        "weights": {"file": WEIGHTS_FILE, "sha256": sha256_file(model_dir / WEIGHTS_FILE)},
+        "previous_export": {"format_version": 3, "graphs": old["graphs"], "weights_check_max_abs_diff": worst},
+    }
+    meta_path.write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
+
+
 def main(argv=None) -> int:
-    """`python -m tt.export --model DIR`: re-export DIR from DIR/state.pt in the current format."""
+    """`python -m tt.export --model DIR`: re-export DIR from DIR/state.pt in the current format
+    (`--add-weights`: only add the weights file to a format 3 model, keeping its graphs)."""
     import argparse
 
     p = argparse.ArgumentParser(description=main.__doc__)
     p.add_argument("--model", type=Path, required=True, help="exported model directory with state.pt")
+    p.add_argument("--add-weights", action="store_true", help="format 3 -> 4, graphs kept byte for byte")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.add_weights:
+        meta = add_weights(args.model)
+        print(
+            f"{args.model}: format_version {meta['format_version']}, graphs kept; their parity with "
+            f"state.pt max |diff| {meta['previous_export']['weights_check_max_abs_diff']:.3g}"
+        )
+        return 0
     meta = reexport(args.model)
     print(
         f"{args.model}: format_version {meta['format_version']}, "
