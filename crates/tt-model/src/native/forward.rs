@@ -17,7 +17,6 @@ use crate::Token;
 use ndarray::linalg::general_mat_mul;
 use ndarray::{s, Array2, ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
 use std::ops::Range;
 
 /// The sizes the pass needs.
@@ -201,74 +200,70 @@ struct Entry {
     /// The window positions read.
     span: Range<usize>,
     /// The part's rows that read them.
-    rows: Vec<Range<usize>>,
+    rows: Vec<usize>,
     /// Whether it runs as a matrix product (decided by all the pass's readers, not the
-    /// part's: [`Readers`]).
+    /// part's: [`readers`]).
     gemm: bool,
 }
 
-/// Segments computed before the pass by (first position, id), with their spans and readers.
-type Groups = BTreeMap<(usize, usize), (Range<usize>, Vec<Range<usize>>)>;
-
-/// Rows of the whole pass (all parts) that read each segment computed before it.
-type Readers = std::collections::HashMap<usize, usize>;
-
-fn readers(tree: &Tree, items: &[Item]) -> Readers {
-    let mut r = Readers::new();
+/// Rows of the whole pass (all parts) that read each segment computed before it, by segment.
+fn readers(tree: &Tree, items: &[Item]) -> Vec<usize> {
+    let mut r = vec![0; tree.segs.len()];
     for it in items {
         let n = tree.segs[it.seg].tokens.len() - it.start;
-        for a in tree.ancestors(it.seg) {
-            *r.entry(a).or_default() += n;
+        for a in tree.above(it.seg) {
+            r[a] += n;
         }
         if it.start > 0 {
-            *r.entry(it.seg).or_default() += n;
+            r[it.seg] += n;
         }
     }
     r
 }
 
-fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &Readers) -> Plan {
-    let mut groups = Groups::new();
+fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &[usize]) -> Plan {
+    // entry of each segment read, `usize::MAX` for none yet
+    let mut slot = vec![usize::MAX; tree.segs.len()];
+    let mut shared: Vec<Entry> = Vec::new();
+    let mut read = |seg: usize, span: Range<usize>, mine: Range<usize>| {
+        if slot[seg] == usize::MAX {
+            slot[seg] = shared.len();
+            shared.push(Entry {
+                src: Source::Tree { seg },
+                span,
+                rows: Vec::new(),
+                gemm: readers[seg] >= GEMM_MIN_ROWS,
+            });
+        }
+        shared[slot[seg]].rows.extend(mine);
+    };
     let mut own = Vec::with_capacity(items.len());
     for (i, it) in items.iter().enumerate() {
         let mine = rows.first[i]..rows.first[i + 1];
         let sg = &tree.segs[it.seg];
-        for a in tree.ancestors(it.seg) {
+        for a in tree.above(it.seg) {
             let s = &tree.segs[a];
-            groups
-                .entry((s.pos0, a))
-                .or_insert_with(|| (s.pos0..s.pos0 + s.tokens.len(), Vec::new()))
-                .1
-                .push(mine.clone());
+            read(a, s.pos0..s.pos0 + s.tokens.len(), mine.clone());
         }
         if it.start > 0 {
             // the item's segment had tokens before this pass: a private prefix of its rows
-            groups
-                .entry((sg.pos0, it.seg))
-                .or_insert_with(|| (sg.pos0..sg.pos0 + it.start, Vec::new()))
-                .1
-                .push(mine.clone());
+            read(it.seg, sg.pos0..sg.pos0 + it.start, mine.clone());
         }
         let from = sg.pos0 + it.start;
-        let gemm = mine.len() >= GEMM_MIN_ROWS;
         own.push(Entry {
             src: Source::New { base: mine.start },
             span: from..from + mine.len(),
-            rows: vec![mine],
-            gemm,
+            gemm: mine.len() >= GEMM_MIN_ROWS,
+            rows: mine.collect(),
         });
     }
-    let mut entries: Vec<_> = groups
-        .into_iter()
-        .map(|((_, seg), (span, rows))| Entry {
-            src: Source::Tree { seg },
-            span,
-            rows,
-            gemm: readers[&seg] >= GEMM_MIN_ROWS,
-        })
-        .collect();
-    entries.extend(own);
-    Plan { entries }
+    // root first: a row's sums run over its chain in the order of positions
+    shared.sort_by_key(|en| match en.src {
+        Source::Tree { seg } => (en.span.start, seg),
+        Source::New { .. } => unreachable!("only segments computed before the pass"),
+    });
+    shared.extend(own);
+    Plan { entries: shared }
 }
 
 /// One part's attention for one layer: scores of every row against every position of its
@@ -332,18 +327,17 @@ impl Attention<'_> {
         for Entry {
             src,
             span,
-            rows: ranges,
+            rows,
             gemm,
         } in &self.plan.entries
         {
-            let rows: Vec<usize> = ranges.iter().flat_map(Clone::clone).collect();
             let (g, len) = (rows.len(), span.len());
             let keys = self.block(*src, span, false);
             for h in 0..h_n {
                 let k = keys.slice(s![.., h * hd..(h + 1) * hd]);
                 if !gemm {
                     // a private segment: one row's dot products, no product set-up
-                    for &n in &rows {
+                    for &n in rows {
                         let q = self.qkv.row(n);
                         let q = &q.to_slice().expect("standard layout")[h * hd..][..hd];
                         let out = &mut probs[n * stride + h * self.width + span.start..][..len];
@@ -354,7 +348,7 @@ impl Attention<'_> {
                     continue;
                 }
                 a_buf.clear();
-                for &n in &rows {
+                for &n in rows {
                     let q = self.qkv.row(n);
                     a_buf
                         .extend_from_slice(&q.to_slice().expect("standard layout")[h * hd..][..hd]);
@@ -393,17 +387,16 @@ impl Attention<'_> {
         for Entry {
             src,
             span,
-            rows: ranges,
+            rows,
             gemm,
         } in &self.plan.entries
         {
-            let rows: Vec<usize> = ranges.iter().flat_map(Clone::clone).collect();
             let (g, len) = (rows.len(), span.len());
             let values = self.block(*src, span, true);
             for h in 0..h_n {
                 let v = values.slice(s![.., h * hd..(h + 1) * hd]);
                 if !gemm {
-                    for &n in &rows {
+                    for &n in rows {
                         let pr = &probs[n * stride + h * self.width + span.start..][..len];
                         let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
                         let mut out = y.row_mut(n);
@@ -416,7 +409,7 @@ impl Attention<'_> {
                     continue;
                 }
                 a_buf.clear();
-                for &n in &rows {
+                for &n in rows {
                     let pr = &probs[n * stride + h * self.width + span.start..][..len];
                     // causal: a row never reads its item's later positions
                     let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
@@ -450,7 +443,7 @@ struct PartOut {
 }
 
 /// Every layer for the rows of `items`, reading the tree only.
-fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &Readers) -> PartOut {
+fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]) -> PartOut {
     let rows = rows_of(tree, items);
     let e = d.embd;
     let mut counts = Counts {

@@ -57,7 +57,13 @@ impl Tree {
         self.segs.len() - 1
     }
 
+    /// The segments above `seg`, its parent first (no allocation).
+    pub fn above(&self, seg: usize) -> impl Iterator<Item = usize> + '_ {
+        std::iter::successors(self.segs[seg].parent, move |&s| self.segs[s].parent)
+    }
+
     /// The segments above `seg`, root first.
+    #[cfg(test)]
     pub fn ancestors(&self, seg: usize) -> Vec<usize> {
         let mut chain = Vec::new();
         let mut at = self.segs[seg].parent;
