@@ -176,3 +176,66 @@ pub(crate) fn check_begin(
         None => Ok(()),
     }
 }
+
+/// The batch a cached model keeps between calls: every row's slot, every slot's full history,
+/// the window, and the model's own per-slot state `C` (its cache).
+pub(crate) struct Batch<C> {
+    pub max_window: usize,
+    /// Start of the current window in every history (all beams have the same length).
+    pub start: usize,
+    /// Full history of each slot.
+    pub slot_hist: Vec<Vec<Token>>,
+    /// Slot of each row.
+    pub row_slot: Vec<usize>,
+    /// The model's state of the slots.
+    pub cache: C,
+}
+
+impl<C> Batch<C> {
+    /// Keeps the rows `parents` (duplicates allowed): rows are only renamed, no slot moves.
+    pub fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
+        check_parents(parents, self.row_slot.len())?;
+        self.row_slot = parents.iter().map(|&p| self.row_slot[p]).collect();
+        Ok(())
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.row_slot.len()
+    }
+
+    /// The full history of row `row` (empty past the last row).
+    pub fn history(&self, row: usize) -> &[Token] {
+        match self.row_slot.get(row) {
+            Some(&s) => &self.slot_hist[s],
+            None => &[],
+        }
+    }
+}
+
+/// The rows a step computes (`keep`, or every row of `rows`), after checking `tokens` (one per
+/// row, each at most `vocab`, the stop token) and `keep`.
+pub(crate) fn checked_picks(
+    rows: usize,
+    vocab: usize,
+    tokens: &[Token],
+    keep: Option<&[usize]>,
+) -> Result<Vec<usize>, ModelError> {
+    if tokens.len() != rows {
+        return Err(ModelError::InvalidCall(format!(
+            "step got {} tokens for {rows} rows",
+            tokens.len()
+        )));
+    }
+    let max = vocab as Token;
+    if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
+        return Err(ModelError::TokenOutOfRange { row, token, max });
+    }
+    match keep {
+        Some(k) => {
+            check_parents(k, rows)?;
+            Ok(k.to_vec())
+        }
+        None => Ok((0..rows).collect()),
+    }
+}

@@ -5,14 +5,10 @@
 
 mod common;
 
-use common::{max_diff, random_window, reference_logits, small_model, Rng, V};
-use ndarray::Array2;
+use common::{crop_scenario, max_diff, random_window, reference_logits, small_model, Rng, D, V};
 use tt_model::{
-    window_start, ModelError, NativeModel, NativeOptions, OnnxModel, OnnxOptions, SequenceModel,
-    Token,
+    ModelError, NativeModel, NativeOptions, OnnxModel, OnnxOptions, SequenceModel, Token,
 };
-
-const D: usize = 7;
 
 #[test]
 fn native_logits_equal_pytorch() {
@@ -43,68 +39,11 @@ fn native_logits_equal_pytorch() {
     assert!(worst <= 1e-5, "native vs PyTorch max |diff| = {worst}");
 }
 
-/// TT's way, on ONNX Runtime: for every row, the full cropped window, last position.
-fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) -> Array2<f32> {
-    let mut out = Array2::zeros((histories.len(), V as usize + 1));
-    for (r, h) in histories.iter().enumerate() {
-        let w = &h[window_start(h.len(), max_window, D)..];
-        let l = model.forward_windows(&[w]).expect("forward");
-        out.row_mut(r).assign(&l[0].row(w.len() - 1));
-    }
-    out
-}
-
-/// Steps, crops every 7 tokens, reorders with duplicates and prunes in the step; returns the
-/// largest difference from TT's uncropped-window reference.
+/// The crop scenario on the native model, against TT's uncached cropped forward.
 fn scenario(options: NativeOptions, seed: u64) -> f32 {
     let mut model = NativeModel::load(small_model(), options).expect("load");
     let mut reference = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
-    let max_window = 3 * D - 1;
-    let mut rng = Rng(seed);
-    let prefix = random_window(&mut rng, 2 * D + 3);
-    let mut hist: Vec<Vec<Token>> = vec![prefix.clone(); 4];
-    let logits = model.begin(&prefix, 4, max_window).expect("begin");
-    let want = uncached(&mut reference, &hist, max_window);
-    let mut worst = max_diff(logits.as_slice().unwrap(), want.as_slice().unwrap());
-    for step in 0..45 {
-        if step % 6 == 5 {
-            let rows = hist.len();
-            let n = 3 + rng.below(4);
-            let parents: Vec<usize> = (0..n)
-                .map(|i| if i % 3 == 0 { 0 } else { rng.below(rows) })
-                .collect();
-            model.reorder(&parents).expect("reorder");
-            hist = parents.iter().map(|&p| hist[p].clone()).collect();
-        }
-        // Tokens from a small set so that siblings often sample the same one.
-        let tokens: Vec<Token> = (0..hist.len()).map(|_| rng.below(3) as Token).collect();
-        for (h, &t) in hist.iter_mut().zip(&tokens) {
-            h.push(t);
-        }
-        let logits = if step % 4 == 3 {
-            let keep: Vec<usize> = (0..hist.len()).rev().step_by(2).chain([0]).collect();
-            let l = model
-                .step_and_reorder(&tokens, &keep)
-                .expect("step_and_reorder");
-            hist = keep.iter().map(|&p| hist[p].clone()).collect();
-            l
-        } else {
-            model.step(&tokens).expect("step")
-        };
-        let want = uncached(&mut reference, &hist, max_window);
-        worst = worst.max(max_diff(
-            logits.as_slice().unwrap(),
-            want.as_slice().unwrap(),
-        ));
-        for (r, h) in hist.iter().enumerate() {
-            assert_eq!(
-                model.history(r),
-                &h[..],
-                "history of row {r} after step {step}"
-            );
-        }
-    }
-    worst
+    crop_scenario(&mut model, &mut reference, seed)
 }
 
 #[test]

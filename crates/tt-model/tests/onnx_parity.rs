@@ -3,14 +3,8 @@
 
 mod common;
 
-use common::{max_diff, random_window, reference_logits, small_model, Rng};
-use ndarray::Array2;
-use tt_model::{
-    window_start, OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token, UncachedModel,
-};
-
-const V: u32 = 10;
-const D: usize = 7;
+use common::{crop_scenario, max_diff, random_window, reference_logits, small_model, Rng, D};
+use tt_model::{OnnxModel, OnnxOptions, RefillStrategy, SequenceModel, Token, UncachedModel};
 
 #[test]
 fn onnx_logits_equal_pytorch() {
@@ -43,18 +37,8 @@ fn onnx_logits_equal_pytorch() {
     assert!(worst <= 1e-4, "ONNX vs PyTorch max |diff| = {worst}");
 }
 
-/// TT's way: for every row, run the full cropped window and take the last position.
-fn uncached(model: &mut OnnxModel, histories: &[Vec<Token>], max_window: usize) -> Array2<f32> {
-    let mut out = Array2::zeros((histories.len(), V as usize + 1));
-    for (r, h) in histories.iter().enumerate() {
-        let w = &h[window_start(h.len(), max_window, D)..];
-        let l = model.forward_windows(&[w]).expect("forward");
-        out.row_mut(r).assign(&l[0].row(w.len() - 1));
-    }
-    out
-}
-
-/// The small model as format 2 exported it: the same graphs without the extend graph.
+/// The small model as format 2 exported it: the same graphs without the extend graph (and
+/// without format 4's weights file).
 fn format_two_model() -> &'static std::path::Path {
     static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
@@ -68,6 +52,7 @@ fn format_two_model() -> &'static std::path::Path {
         let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
         v["format_version"] = 2.into();
         v["graphs"].as_object_mut().unwrap().remove("extend");
+        v.as_object_mut().unwrap().remove("weights");
         std::fs::write(dst.join("model.json"), v.to_string()).unwrap();
         dst
     })
@@ -79,54 +64,8 @@ fn run_scenario_on(
     seed: u64,
 ) -> (f32, tt_model::ModelTimings) {
     let mut model = OnnxModel::load(dir, options).expect("load");
-    let max_window = 3 * D - 1; // 20 tokens: a crop every 7 tokens once the window is full
-    let mut rng = Rng(seed);
-    let prefix = random_window(&mut rng, 2 * D + 3);
-    let mut hist: Vec<Vec<Token>> = vec![prefix.clone(); 4];
-    let mut logits = model.begin(&prefix, 4, max_window).expect("begin");
-    let mut worst = max_diff(
-        logits.as_slice().unwrap(),
-        uncached(&mut model, &hist, max_window).as_slice().unwrap(),
-    );
-    for step in 0..45 {
-        if step % 6 == 5 {
-            // Prune and expand with duplicates (the batch size changes too).
-            let rows = hist.len();
-            let n = 3 + rng.below(4);
-            let parents: Vec<usize> = (0..n)
-                .map(|i| if i % 3 == 0 { 0 } else { rng.below(rows) })
-                .collect();
-            model.reorder(&parents).expect("reorder");
-            hist = parents.iter().map(|&p| hist[p].clone()).collect();
-        }
-        // Tokens from a small set so that duplicates keep occurring (exercises deduplication).
-        let tokens: Vec<Token> = (0..hist.len()).map(|_| rng.below(3) as Token).collect();
-        for (h, &t) in hist.iter_mut().zip(&tokens) {
-            h.push(t);
-        }
-        if step % 4 == 3 {
-            // Step then prune in one call: only the kept rows are computed.
-            let keep: Vec<usize> = (0..hist.len()).rev().step_by(2).chain([0]).collect();
-            logits = model
-                .step_and_reorder(&tokens, &keep)
-                .expect("step_and_reorder");
-            hist = keep.iter().map(|&p| hist[p].clone()).collect();
-        } else {
-            logits = model.step(&tokens).expect("step");
-        }
-        let want = uncached(&mut model, &hist, max_window);
-        worst = worst.max(max_diff(
-            logits.as_slice().unwrap(),
-            want.as_slice().unwrap(),
-        ));
-        for (r, h) in hist.iter().enumerate() {
-            assert_eq!(
-                model.history(r),
-                &h[..],
-                "history of row {r} after step {step}"
-            );
-        }
-    }
+    let mut reference = OnnxModel::load(small_model(), OnnxOptions::default()).expect("load");
+    let worst = crop_scenario(&mut model, &mut reference, seed);
     (worst, model.timings())
 }
 

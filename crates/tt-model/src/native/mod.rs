@@ -12,7 +12,8 @@ use crate::crop::window_start;
 use crate::metadata::{load_err, ModelMetadata};
 use crate::onnx::files;
 use crate::slots::{
-    at_row, check_begin, check_finite, check_parents, expand, merge_equal_histories, NewSlots,
+    at_row, check_begin, check_finite, checked_picks, expand, merge_equal_histories, Batch,
+    NewSlots,
 };
 use crate::{Layout, Logits, ModelError, ModelTimings, SequenceModel, Token};
 use forward::{Counts, Dims, Item};
@@ -46,18 +47,8 @@ impl Default for NativeOptions {
     }
 }
 
-/// Decoding state of the current batch.
-struct Beams {
-    max_window: usize,
-    /// Start of the current window in every history (all beams have the same length).
-    start: usize,
-    /// Full history of each slot.
-    slot_hist: Vec<Vec<Token>>,
-    /// Slot of each row.
-    row_slot: Vec<usize>,
-    /// Leaf segment of each slot.
-    slot_seg: Vec<usize>,
-}
+/// Decoding state of the current batch: the leaf segment of each slot.
+type Beams = Batch<Vec<usize>>;
 
 /// A format 4 Trajectory Transformer (`docs/model-format.md`) computed natively.
 pub struct NativeModel {
@@ -268,14 +259,14 @@ impl NativeModel {
     fn advance(&mut self, tokens: &[Token], keep: Option<&[usize]>) -> Result<Logits, ModelError> {
         let called = Instant::now();
         let before = self.timings.runtime;
-        let picks = self.checked_picks(tokens, keep)?;
+        let picks = checked_picks(self.rows(), self.meta.vocab_size, tokens, keep)?;
         self.timings.requested_rows += picks.len() as u64;
         let mut beams = self
             .beams
             .take()
             .ok_or_else(|| ModelError::InvalidCall("step before begin".into()))?;
         let mut slots = NewSlots::of(&beams.row_slot, &picks, tokens, self.options.deduplicate);
-        let parent_seg: Vec<usize> = slots.parents.iter().map(|&p| beams.slot_seg[p]).collect();
+        let parent_seg: Vec<usize> = slots.parents.iter().map(|&p| beams.cache[p]).collect();
         let mut hist = slots.histories(&mut beams.slot_hist);
         let len = hist[0].len();
         let start = window_start(len, beams.max_window, self.meta.transition_dim);
@@ -295,36 +286,10 @@ impl NativeModel {
             start,
             slot_hist: hist,
             row_slot: slots.row_slot,
-            slot_seg,
+            cache: slot_seg,
         });
         self.finish(called, before);
         Ok(out)
-    }
-
-    /// The rows to compute (`keep`, or every row), after checking the tokens and `keep`.
-    fn checked_picks(
-        &self,
-        tokens: &[Token],
-        keep: Option<&[usize]>,
-    ) -> Result<Vec<usize>, ModelError> {
-        let rows = self.rows();
-        if tokens.len() != rows {
-            return Err(ModelError::InvalidCall(format!(
-                "step got {} tokens for {rows} rows",
-                tokens.len()
-            )));
-        }
-        let max = self.meta.vocab_size as Token;
-        if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
-            return Err(ModelError::TokenOutOfRange { row, token, max });
-        }
-        match keep {
-            Some(k) => {
-                check_parents(k, rows)?;
-                Ok(k.to_vec())
-            }
-            None => Ok((0..rows).collect()),
-        }
     }
 
     fn finish(&mut self, called: Instant, runtime_before: std::time::Duration) {
@@ -356,7 +321,7 @@ impl SequenceModel for NativeModel {
             start,
             slot_hist: vec![prefix.to_vec()],
             row_slot: vec![0; rows],
-            slot_seg,
+            cache: slot_seg,
         });
         let out = expand(&logits, &vec![0; rows]);
         self.finish(called, before);
@@ -376,24 +341,18 @@ impl SequenceModel for NativeModel {
     }
 
     fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
-        let beams = self
-            .beams
+        self.beams
             .as_mut()
-            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?;
-        check_parents(parents, beams.row_slot.len())?;
-        beams.row_slot = parents.iter().map(|&p| beams.row_slot[p]).collect();
-        Ok(())
+            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?
+            .reorder(parents)
     }
 
     fn rows(&self) -> usize {
-        self.beams.as_ref().map_or(0, |b| b.row_slot.len())
+        self.beams.as_ref().map_or(0, Batch::rows)
     }
 
     fn history(&self, row: usize) -> &[Token] {
-        match &self.beams {
-            Some(b) if row < b.row_slot.len() => &b.slot_hist[b.row_slot[row]],
-            _ => &[],
-        }
+        self.beams.as_ref().map_or(&[], |b| b.history(row))
     }
 
     fn timings(&self) -> ModelTimings {

@@ -6,9 +6,9 @@
 use std::time::Instant;
 
 use super::kv::KvCache;
-use super::{check_finite, check_parents, expand, refill, run, Beams, OnnxModel};
+use super::{check_finite, expand, refill, run, Beams, OnnxModel};
 use crate::crop::window_start;
-use crate::slots::{at_row, merge_equal_histories, NewSlots};
+use crate::slots::{at_row, checked_picks, merge_equal_histories, NewSlots};
 use crate::{Logits, ModelError, SequenceModel, Token};
 
 impl OnnxModel {
@@ -20,7 +20,7 @@ impl OnnxModel {
     ) -> Result<Logits, ModelError> {
         let called = Instant::now();
         let before = self.timings.runtime;
-        let picks = self.checked_picks(tokens, keep)?;
+        let picks = checked_picks(self.rows(), self.meta.vocab_size, tokens, keep)?;
         self.timings.requested_rows += picks.len() as u64;
         let beams = self
             .beams
@@ -65,32 +65,6 @@ impl OnnxModel {
         });
         self.finish(called, before);
         Ok(out)
-    }
-
-    /// The rows to compute (`keep`, or every row), after checking the tokens and `keep`.
-    fn checked_picks(
-        &self,
-        tokens: &[Token],
-        keep: Option<&[usize]>,
-    ) -> Result<Vec<usize>, ModelError> {
-        let rows = self.rows();
-        if tokens.len() != rows {
-            return Err(ModelError::InvalidCall(format!(
-                "step got {} tokens for {rows} rows",
-                tokens.len()
-            )));
-        }
-        let max = self.meta.vocab_size as Token;
-        if let Some((row, &token)) = tokens.iter().enumerate().find(|(_, &t)| t > max) {
-            return Err(ModelError::TokenOutOfRange { row, token, max });
-        }
-        match keep {
-            Some(k) => {
-                check_parents(k, rows)?;
-                Ok(k.to_vec())
-            }
-            None => Ok((0..rows).collect()),
-        }
     }
 
     /// One cached decode step of the new slots (the window did not move).

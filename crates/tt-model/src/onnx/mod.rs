@@ -23,7 +23,7 @@ pub use uncached::UncachedModel;
 
 use crate::crop::window_start;
 use crate::metadata::{load_err, ModelMetadata};
-use crate::slots::{check_begin, check_finite, check_parents, expand};
+use crate::slots::{check_begin, check_finite, expand, Batch};
 use crate::{Layout, Logits, ModelError, ModelTimings, SequenceModel, Token};
 use kv::{KvCache, KvDims};
 use ndarray::Array2;
@@ -69,18 +69,9 @@ impl Default for OnnxOptions {
     }
 }
 
-/// Decoding state of the current batch.
-struct Beams {
-    max_window: usize,
-    /// Start of the current window in every history (all beams have the same length).
-    start: usize,
-    /// Full history of each slot.
-    slot_hist: Vec<Vec<Token>>,
-    /// Slot of each row.
-    row_slot: Vec<usize>,
-    /// One cache row per slot, positions `0..len-start` filled (`None` after a failed call).
-    cache: Option<KvCache>,
-}
+/// Decoding state of the current batch: one cache row per slot, positions `0..len-start`
+/// filled (`None` after a failed call).
+type Beams = Batch<Option<KvCache>>;
 
 /// A Trajectory Transformer exported to ONNX (`docs/model-format.md`), run by ONNX Runtime.
 pub struct OnnxModel {
@@ -458,24 +449,18 @@ impl SequenceModel for OnnxModel {
     }
 
     fn reorder(&mut self, parents: &[usize]) -> Result<(), ModelError> {
-        let beams = self
-            .beams
+        self.beams
             .as_mut()
-            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?;
-        check_parents(parents, beams.row_slot.len())?;
-        beams.row_slot = parents.iter().map(|&p| beams.row_slot[p]).collect();
-        Ok(())
+            .ok_or_else(|| ModelError::InvalidCall("reorder before begin".into()))?
+            .reorder(parents)
     }
 
     fn rows(&self) -> usize {
-        self.beams.as_ref().map_or(0, |b| b.row_slot.len())
+        self.beams.as_ref().map_or(0, Batch::rows)
     }
 
     fn history(&self, row: usize) -> &[Token] {
-        match &self.beams {
-            Some(b) if row < b.row_slot.len() => &b.slot_hist[b.row_slot[row]],
-            _ => &[],
-        }
+        self.beams.as_ref().map_or(&[], |b| b.history(row))
     }
 
     fn timings(&self) -> ModelTimings {

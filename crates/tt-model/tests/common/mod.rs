@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use ndarray::Array2;
+use tt_model::{window_start, OnnxModel, SequenceModel};
+
 /// The repository root (tests run from the crate directory).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -112,4 +115,74 @@ pub fn max_diff(a: &[f32], b: &[f32]) -> f32 {
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
+}
+
+/// The small model's transition width.
+pub const D: usize = 7;
+
+/// TT's way, on ONNX Runtime: for every row, the full cropped window, last position.
+pub fn uncached(model: &mut OnnxModel, histories: &[Vec<u32>], max_window: usize) -> Array2<f32> {
+    let mut out = Array2::zeros((histories.len(), V as usize + 1));
+    for (r, h) in histories.iter().enumerate() {
+        let w = &h[window_start(h.len(), max_window, D)..];
+        let l = model.forward_windows(&[w]).expect("forward");
+        out.row_mut(r).assign(&l[0].row(w.len() - 1));
+    }
+    out
+}
+
+/// Steps the small model's `model` through crops (every 7 tokens once the 20-token window is
+/// full), reorders with duplicates, and pruning steps (`step_and_reorder`), checking every
+/// row's history; returns the largest difference of its logits from TT's uncached cropped
+/// forward, run on `reference` ([`uncached`]).
+pub fn crop_scenario(model: &mut dyn SequenceModel, reference: &mut OnnxModel, seed: u64) -> f32 {
+    let max_window = 3 * D - 1; // 20 tokens: a crop every 7 tokens once the window is full
+    let mut rng = Rng(seed);
+    let prefix = random_window(&mut rng, 2 * D + 3);
+    let mut hist: Vec<Vec<u32>> = vec![prefix.clone(); 4];
+    let mut logits = model.begin(&prefix, 4, max_window).expect("begin");
+    let mut worst = max_diff(
+        logits.as_slice().unwrap(),
+        uncached(reference, &hist, max_window).as_slice().unwrap(),
+    );
+    for step in 0..45 {
+        if step % 6 == 5 {
+            // Prune and expand with duplicates (the batch size changes too).
+            let rows = hist.len();
+            let n = 3 + rng.below(4);
+            let parents: Vec<usize> = (0..n)
+                .map(|i| if i % 3 == 0 { 0 } else { rng.below(rows) })
+                .collect();
+            model.reorder(&parents).expect("reorder");
+            hist = parents.iter().map(|&p| hist[p].clone()).collect();
+        }
+        // Tokens from a small set so that duplicates keep occurring (exercises deduplication).
+        let tokens: Vec<u32> = (0..hist.len()).map(|_| rng.below(3) as u32).collect();
+        for (h, &t) in hist.iter_mut().zip(&tokens) {
+            h.push(t);
+        }
+        if step % 4 == 3 {
+            // Step then prune in one call: only the kept rows are computed.
+            let keep: Vec<usize> = (0..hist.len()).rev().step_by(2).chain([0]).collect();
+            logits = model
+                .step_and_reorder(&tokens, &keep)
+                .expect("step_and_reorder");
+            hist = keep.iter().map(|&p| hist[p].clone()).collect();
+        } else {
+            logits = model.step(&tokens).expect("step");
+        }
+        let want = uncached(reference, &hist, max_window);
+        worst = worst.max(max_diff(
+            logits.as_slice().unwrap(),
+            want.as_slice().unwrap(),
+        ));
+        for (r, h) in hist.iter().enumerate() {
+            assert_eq!(
+                model.history(r),
+                &h[..],
+                "history of row {r} after step {step}"
+            );
+        }
+    }
+    worst
 }
