@@ -217,7 +217,23 @@ fn metadata_that_disagrees_with_the_graph() {
 
 #[test]
 fn tokens_out_of_range_and_bad_calls() {
-    let mut m = OnnxModel::load(small_model(), OnnxOptions::default()).unwrap();
+    let mut onnx = OnnxModel::load(small_model(), OnnxOptions::default()).unwrap();
+    bad_calls(&mut onnx);
+    let options = tt_model::NativeOptions::default();
+    let mut native = tt_model::NativeModel::load(small_model(), options).unwrap();
+    bad_calls(&mut native);
+    let zero = tt_model::NativeOptions {
+        threads: 0,
+        ..tt_model::NativeOptions::default()
+    };
+    assert!(matches!(
+        tt_model::NativeModel::load(small_model(), zero),
+        Err(ModelError::InvalidCall(_))
+    ));
+}
+
+/// Each bad call is a typed error, and the batch survives it.
+fn bad_calls(m: &mut dyn SequenceModel) {
     assert!(matches!(m.step(&[0]), Err(ModelError::InvalidCall(_))));
     assert!(matches!(
         m.begin(&[0, 11], 2, 20),
