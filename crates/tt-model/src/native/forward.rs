@@ -560,10 +560,14 @@ pub(crate) fn forward(
             let seg = &mut tree.segs[it.seg];
             let n = seg.tokens.len() - it.start;
             for (l, (k, v)) in out.keys.iter().zip(&out.values).enumerate() {
-                let k = k.slice(s![row..row + n, ..]);
-                let v = v.slice(s![row..row + n, ..]);
-                seg.keys[l].extend(k.iter());
-                seg.values[l].extend(v.iter());
+                // the part's keys and values are standard layout: an item's rows are one run
+                let e = k.ncols();
+                let (k, v) = (
+                    k.as_slice().expect("standard layout"),
+                    v.as_slice().expect("standard layout"),
+                );
+                seg.keys[l].extend_from_slice(&k[row * e..(row + n) * e]);
+                seg.values[l].extend_from_slice(&v[row * e..(row + n) * e]);
             }
             row += n;
         }
