@@ -171,16 +171,16 @@ fn embed(w: &Weights, d: Dims, tree: &Tree, items: &[Item], rows: &Rows) -> Arra
             } else {
                 tok as usize + (p % d.transition) * d.vocab
             };
-            x.row_mut(n)
-                .assign(&(&w.tok_emb.row(idx) + &w.pos_emb.row(p)));
+            let mut row = x.row_mut(n);
+            row.assign(&w.tok_emb.row(idx));
+            row += &w.pos_emb.row(p);
         }
     }
     x
 }
 
-/// Where a row's keys and values are: a segment computed before the pass (positions
-/// `from..to` of it), or the part's own new rows (`base` is the part row of window position
-/// `from`).
+/// Where an entry's keys and values are: a segment computed before the pass, or the part's own
+/// new rows (`base` is the part row of the entry's first position).
 #[derive(Clone, Copy)]
 enum Source {
     Tree { seg: usize },
@@ -433,11 +433,10 @@ impl Attention<'_> {
     }
 }
 
-/// What a part computed: its rows' keys and values per layer (`[rows, E]` each), the logits
-/// it was asked for, and its counters.
+/// What a part computed: its rows' queries, keys and values per layer (`[rows, 3E]` each; the
+/// keys and values go into the tree), the logits it was asked for, and its counters.
 struct PartOut {
-    keys: Vec<Array2<f32>>,
-    values: Vec<Array2<f32>>,
+    qkv: Vec<Array2<f32>>,
     logits: Array2<f32>,
     counts: Counts,
 }
@@ -445,7 +444,6 @@ struct PartOut {
 /// Every layer for the rows of `items`, reading the tree only.
 fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]) -> PartOut {
     let rows = rows_of(tree, items);
-    let e = d.embd;
     let mut counts = Counts {
         rows: rows.pos.len() as u64,
         ..Counts::default()
@@ -456,7 +454,7 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]
         .map(|p| p % d.transition != d.transition - 1)
         .collect();
     let mut x = embed(w, d, tree, items, &rows);
-    let (mut keys, mut values) = (Vec::new(), Vec::new());
+    let mut kept = Vec::with_capacity(w.blocks.len());
     for (layer, b) in w.blocks.iter().enumerate() {
         let qkv = linear(layer_norm(&x, &b.ln1).view(), &b.qkv, false);
         let att = Attention {
@@ -470,8 +468,7 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]
             mask: &mask,
         };
         let y = att.run(&mut counts);
-        keys.push(qkv.slice(s![.., e..2 * e]).to_owned());
-        values.push(qkv.slice(s![.., 2 * e..3 * e]).to_owned());
+        kept.push(qkv);
         x += &linear(y.view(), &b.proj, false);
         let m = linear(layer_norm(&x, &b.ln2).view(), &b.fc, true);
         x += &linear(m.view(), &b.out, false);
@@ -498,8 +495,7 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]
         }
     }
     PartOut {
-        keys,
-        values,
+        qkv: kept,
         logits,
         counts,
     }
@@ -559,15 +555,12 @@ pub(crate) fn forward(
         for it in &items[r.clone()] {
             let seg = &mut tree.segs[it.seg];
             let n = seg.tokens.len() - it.start;
-            for (l, (k, v)) in out.keys.iter().zip(&out.values).enumerate() {
-                // the part's keys and values are standard layout: an item's rows are one run
-                let e = k.ncols();
-                let (k, v) = (
-                    k.as_slice().expect("standard layout"),
-                    v.as_slice().expect("standard layout"),
-                );
-                seg.keys[l].extend_from_slice(&k[row * e..(row + n) * e]);
-                seg.values[l].extend_from_slice(&v[row * e..(row + n) * e]);
+            for (l, qkv) in out.qkv.iter().enumerate() {
+                for r in qkv.outer_iter().skip(row).take(n) {
+                    let r = r.to_slice().expect("standard layout");
+                    seg.keys[l].extend_from_slice(&r[d.embd..2 * d.embd]);
+                    seg.values[l].extend_from_slice(&r[2 * d.embd..]);
+                }
             }
             row += n;
         }

@@ -86,26 +86,23 @@ impl NativeModel {
                 "NativeOptions::threads must be >= 1".into(),
             ));
         }
-        let (meta_bytes, meta) = files::read_metadata(&dir)?;
-        let Some(wfile) = meta.weights.clone() else {
+        let files::ModelFiles {
+            meta,
+            weights,
+            hash,
+            ..
+        } = files::read_model(&dir, options.verify_checksums)?;
+        let Some(wbytes) = weights else {
             return Err(load_err(
                 &dir.join("model.json"),
                 format!(
-                    "format {} has no weights file, which the native path computes from; \
-                     re-export it (python -m tt.export --model DIR) or run it with ONNX Runtime",
+                    "format {} has no weights file, which the native path computes from; add it \
+                     with python -m tt.export --model DIR --add-weights (format 3, graphs kept) \
+                     or re-export it, or run it with ONNX Runtime",
                     meta.format_version
                 ),
             ));
         };
-        let verify = options.verify_checksums;
-        let pre = files::read_graph(&dir, &meta.graphs.prefill, verify)?;
-        let dec = files::read_graph(&dir, &meta.graphs.decode, verify)?;
-        let ext = match &meta.graphs.extend {
-            Some(file) => Some(files::read_graph(&dir, file, verify)?),
-            None => None,
-        };
-        let wbytes = files::read_graph(&dir, &wfile, verify)?;
-        let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref(), Some(&wbytes));
         let weights = Weights::parse(&wbytes.bytes, &wbytes.path, &meta)?;
         let pool = if options.threads > 1 {
             let pool = rayon::ThreadPoolBuilder::new()
@@ -261,10 +258,9 @@ impl NativeModel {
         let before = self.timings.runtime;
         let picks = checked_picks(self.rows(), self.meta.vocab_size, tokens, keep)?;
         self.timings.requested_rows += picks.len() as u64;
-        let mut beams = self
-            .beams
-            .take()
-            .ok_or_else(|| ModelError::InvalidCall("step before begin".into()))?;
+        let mut beams = self.beams.take().ok_or_else(|| {
+            ModelError::InvalidCall("step before begin or after a failed call".into())
+        })?;
         let mut slots = NewSlots::of(&beams.row_slot, &picks, tokens, self.options.deduplicate);
         let parent_seg: Vec<usize> = slots.parents.iter().map(|&p| beams.cache[p]).collect();
         let mut hist = slots.histories(&mut beams.slot_hist);

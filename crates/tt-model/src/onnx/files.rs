@@ -17,7 +17,7 @@ fn hex(digest: &[u8]) -> String {
 
 /// Reads a graph file named by the metadata; with `verify`, checks it against the recorded
 /// SHA-256 so that a truncated or swapped file is reported as such, not as a runtime failure.
-pub(crate) fn read_graph(
+fn read_graph(
     dir: &Path,
     file: &crate::metadata::GraphFile,
     verify: bool,
@@ -42,7 +42,7 @@ pub(crate) fn read_graph(
 /// and extend when the format has one) and its weights file (format 4 on), each preceded by its
 /// role and length, so that any change to weights or metadata changes the hash. Format 2 and 3
 /// models hash as they always did.
-pub(crate) fn model_hash(
+fn model_hash(
     meta_bytes: &[u8],
     prefill: &GraphBytes,
     decode: &GraphBytes,
@@ -69,8 +69,48 @@ pub(crate) fn model_hash(
     hex(&h.finalize())
 }
 
+/// Every file of a model directory, checksummed, and the model hash over them.
+pub(crate) struct ModelFiles {
+    pub meta: ModelMetadata,
+    pub prefill: GraphBytes,
+    pub decode: GraphBytes,
+    pub extend: Option<GraphBytes>,
+    pub weights: Option<GraphBytes>,
+    pub hash: String,
+}
+
+/// Reads `dir`'s `model.json` and every file it names (with `verify`, against its sha256), and
+/// hashes them: the one place both runtimes get a model's hash from, so it is the same for both.
+pub(crate) fn read_model(dir: &Path, verify: bool) -> Result<ModelFiles, ModelError> {
+    let (meta_bytes, meta) = read_metadata(dir)?;
+    let optional = |file: &Option<crate::metadata::GraphFile>| {
+        file.as_ref()
+            .map(|f| read_graph(dir, f, verify))
+            .transpose()
+    };
+    let prefill = read_graph(dir, &meta.graphs.prefill, verify)?;
+    let decode = read_graph(dir, &meta.graphs.decode, verify)?;
+    let extend = optional(&meta.graphs.extend)?;
+    let weights = optional(&meta.weights)?;
+    let hash = model_hash(
+        &meta_bytes,
+        &prefill,
+        &decode,
+        extend.as_ref(),
+        weights.as_ref(),
+    );
+    Ok(ModelFiles {
+        meta,
+        prefill,
+        decode,
+        extend,
+        weights,
+        hash,
+    })
+}
+
 /// Reads `dir/model.json`, returning its bytes and parsed contents.
-pub(crate) fn read_metadata(dir: &Path) -> Result<(Vec<u8>, ModelMetadata), ModelError> {
+fn read_metadata(dir: &Path) -> Result<(Vec<u8>, ModelMetadata), ModelError> {
     let path = dir.join("model.json");
     let bytes = std::fs::read(&path).map_err(|e| load_err(&path, e.to_string()))?;
     let text =

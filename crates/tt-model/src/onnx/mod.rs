@@ -127,18 +127,14 @@ impl OnnxModel {
                 "OnnxOptions::intra_threads must be >= 1".into(),
             ));
         }
-        let (meta_bytes, meta) = files::read_metadata(&dir)?;
-        let pre = files::read_graph(&dir, &meta.graphs.prefill, options.verify_checksums)?;
-        let dec = files::read_graph(&dir, &meta.graphs.decode, options.verify_checksums)?;
-        let ext = match &meta.graphs.extend {
-            Some(file) => Some(files::read_graph(&dir, file, options.verify_checksums)?),
-            None => None,
-        };
-        let weights = match &meta.weights {
-            Some(file) => Some(files::read_graph(&dir, file, options.verify_checksums)?),
-            None => None,
-        };
-        let hash = files::model_hash(&meta_bytes, &pre, &dec, ext.as_ref(), weights.as_ref());
+        let files::ModelFiles {
+            meta,
+            prefill: pre,
+            decode: dec,
+            extend: ext,
+            hash,
+            ..
+        } = files::read_model(&dir, options.verify_checksums)?;
         let prefill = session(&pre.bytes, &pre.path, &options)?;
         let decode = session(&dec.bytes, &dec.path, &options)?;
         let (i, o) = graph::prefill_ports(&meta);
