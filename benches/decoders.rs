@@ -21,7 +21,9 @@
 //! shipped models at TT's settings: `hopper-medium-v5-xl` (horizon 15, beam 128) and
 //! `halfcheetah-medium-v5-long` (horizon 5, beam 32), planning from the prefixes of a real
 //! closed-loop episode once its context is full (`PBS_BENCH_SHIPPED_STEPS`, default 8 steps of
-//! which the last 3 are timed). `PBS_BENCH_SHIPPED=0` skips them.
+//! which the last 3 are timed). `PBS_BENCH_SHIPPED=0` skips them. Each of those tables ends with
+//! `NativeModel` (the model in Rust, a segment tree of keys and values) on one thread and on the
+//! bench's thread count, when the model has format 4's weights file.
 
 mod common;
 
@@ -203,12 +205,12 @@ fn main() {
     }
 }
 
-/// The rows of the before/after table: the re-fill of before the prefix tree, the prefix tree
-/// one token per step, and today's default (the prefix tree in extend passes).
 /// The native rows: the model computed in Rust, keys and values in a segment tree (on one
 /// thread, and on the bench's thread count).
 const NATIVE: &str = "native: segment tree, tree attention";
 
+/// The rows of the before/after table: the re-fill of before the prefix tree, the prefix tree
+/// one token per step, and today's default (the prefix tree in extend passes).
 const VARIANTS: [&str; 3] = [
     "before: shared-prefix re-fill, single-token steps",
     "prefix tree, single-token steps",
@@ -235,32 +237,18 @@ fn before_after(
     rates: &common::floor::Rates,
     tt: Option<f64>,
 ) {
-    use common::shipped::time_plans;
     let meta = model.metadata().clone();
     println!(
         "\n{title}: median seconds per planning step over {} prefixes\n",
         prefixes.len()
     );
-    println!("| variant | beam search | rows computed per step | runtime calls per step | ORT forward / step / extend | model host | PBS | PBS decoder + QP share |");
+    println!("| variant | beam search | rows computed per step | runtime calls per step | forward / step / extend passes | model host | PBS | PBS decoder + QP share |");
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut beam_after = (0.0, ModelTimings::default(), 1);
     let mut beam_before = 0.0;
     for (which, name) in VARIANTS.iter().enumerate() {
         variant(model, which);
-        let (t, m, n) = time_plans(model, "beam", search, prefixes);
-        let (tp, _, _) = time_plans(model, "pbs", search, prefixes);
-        let share = pbs_scoring_share(model, search, prefixes);
-        let rows = (m.prefill_tokens + m.decode_rows + m.extend_tokens) as f64 / n as f64;
-        let calls = (m.prefill_runs + m.decode_runs + m.extend_runs) as f64 / n as f64;
-        let per = |d: std::time::Duration| d.as_secs_f64() / n as f64;
-        println!(
-            "| {name} | {t:.4} | {rows:.0} | {calls:.0} | {:.3} / {:.3} / {:.3} | {:.3} | {tp:.4} | {:.2}% |",
-            per(m.prefill_time),
-            per(m.decode_time),
-            per(m.extend_time),
-            per(m.host),
-            100.0 * share
-        );
+        let (t, m, n) = table_row(model, name, search, prefixes);
         match which {
             0 => beam_before = t,
             2 => beam_after = (t, m, n),
@@ -280,21 +268,8 @@ fn before_after(
         };
         match NativeModel::load(model.dir(), options) {
             Ok(mut nm) => {
-                let (t, m, n) = time_plans(&mut nm, "beam", search, prefixes);
-                let (tp, _, _) = time_plans(&mut nm, "pbs", search, prefixes);
-                let share = pbs_scoring_share(&mut nm, search, prefixes);
-                let rows = (m.prefill_tokens + m.decode_rows) as f64 / n as f64;
-                let calls = (m.prefill_runs + m.decode_runs) as f64 / n as f64;
-                let per = |d: std::time::Duration| d.as_secs_f64() / n as f64;
-                println!(
-                    "| {NATIVE}, {th} thread{} | {t:.4} | {rows:.0} | {calls:.0} | {:.3} / {:.3} / - | {:.3} | {tp:.4} | {:.2}% |",
-                    if th > 1 { "s" } else { "" },
-                    per(m.prefill_time),
-                    per(m.decode_time),
-                    per(m.host),
-                    100.0 * share
-                );
-                native = Some((t, m, n));
+                let name = format!("{NATIVE}, {th} thread{}", if th > 1 { "s" } else { "" });
+                native = Some(table_row(&mut nm, &name, search, prefixes));
             }
             Err(e) => {
                 println!("\n{NATIVE}: not run ({e})");
@@ -344,6 +319,32 @@ fn before_after(
         }
     }
     variant(model, 2);
+}
+
+/// One row of the before/after table: beam search and PBS timed on `model`, printed with the
+/// model's counters per step; returns beam search's median, counters and plan count.
+fn table_row<M: Timed>(
+    model: &mut M,
+    name: &str,
+    search: &toml::Table,
+    prefixes: &[Vec<Token>],
+) -> (f64, ModelTimings, usize) {
+    use common::shipped::time_plans;
+    let (t, m, n) = time_plans(model, "beam", search, prefixes);
+    let (tp, _, _) = time_plans(model, "pbs", search, prefixes);
+    let share = pbs_scoring_share(model, search, prefixes);
+    let rows = (m.prefill_tokens + m.decode_rows + m.extend_tokens) as f64 / n as f64;
+    let calls = (m.prefill_runs + m.decode_runs + m.extend_runs) as f64 / n as f64;
+    let per = |d: std::time::Duration| d.as_secs_f64() / n as f64;
+    println!(
+        "| {name} | {t:.4} | {rows:.0} | {calls:.0} | {:.3} / {:.3} / {:.3} | {:.3} | {tp:.4} | {:.2}% |",
+        per(m.prefill_time),
+        per(m.decode_time),
+        per(m.extend_time),
+        per(m.host),
+        100.0 * share
+    );
+    (t, m, n)
 }
 
 /// The share of a PBS planning step spent in the decoder's own work and the QP (scoring,
