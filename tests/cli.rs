@@ -454,3 +454,42 @@ fn model_that_does_not_fit_its_env_is_refused() {
         assert!(err.contains(want), "{want:?} missing: {}", text(&out));
     }
 }
+
+#[test]
+fn a_model_the_native_runtime_cannot_run_is_refused_at_load() {
+    // A format 3 copy of the test model (no weights file): ONNX Runtime plays it, the native
+    // runtime cannot, and the config says so at `env[0].model` before any episode.
+    let dir = scratch("native-format3");
+    let copy = dir.join("format3");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["prefill.onnx", "decode.onnx", "extend.onnx"] {
+        std::fs::copy(test_model().join(f), copy.join(f)).unwrap();
+    }
+    let meta = std::fs::read_to_string(test_model().join("model.json")).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    meta["format_version"] = 3.into();
+    meta.as_object_mut().unwrap().remove("weights");
+    std::fs::write(copy.join("model.json"), meta.to_string()).unwrap();
+    let path = config(&dir, "native", "runtime = \"native\"\n");
+    let body = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(&test_model().display().to_string(), "format3");
+    std::fs::write(&path, body).unwrap();
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(!out.status.success(), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "native.toml:",
+        "on native",
+        "no weights file",
+        "--add-weights",
+    ] {
+        assert!(err.contains(want), "{want:?} missing: {}", text(&out));
+    }
+    let onnx = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("runtime = \"native\"", "runtime = \"onnx\"");
+    std::fs::write(&path, onnx).unwrap();
+    let out = pbs(&["dry-run", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out));
+}

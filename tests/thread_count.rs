@@ -1,8 +1,9 @@
 //! A run's numbers depend on nothing but its config: the same episode played with one and with
-//! two ONNX Runtime intra-op threads must give the same record, bit for bit, apart from its
-//! timings and the thread count it records. The reference is the one-thread run itself: any
-//! value that differs is named with its path in the record, so a failure says where the thread
-//! count leaked into the numbers (a reduction ONNX Runtime splits differently across threads).
+//! two model threads (ONNX Runtime's intra-op threads, or the native runtime's) must give the
+//! same record, bit for bit, apart from its timings and the thread count it records. The
+//! reference is the one-thread run itself: any value that differs is named with its path in the
+//! record, so a failure says where the thread count leaked into the numbers (a reduction split
+//! differently across threads).
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -42,6 +43,7 @@ fn numbers(mut record: Value) -> Value {
         .and_then(Value::as_object_mut)
     {
         v.remove("onnxruntime_intra_threads");
+        v.remove("native_threads");
     }
     record
 }
@@ -74,15 +76,16 @@ fn play(config: &Path, intra_threads: &str) {
     );
 }
 
-#[test]
-fn one_and_two_intra_op_threads_give_the_same_records() {
-    // A TT-sized random model (4 layers x 128, as TT's), so every product is large enough for
-    // ONNX Runtime to split it across two threads; TT's halfcheetah-medium search, whose steps
-    // cross crop boundaries (cache re-fills) from the third planning step on.
+/// Plays the same two episodes (beam search and PBS) on `runtime` at one and at two threads;
+/// returns both runs' records, each sorted by run id.
+fn play_at_one_and_two_threads(runtime: &str) -> [Vec<Value>; 2] {
+    // A TT-sized random model (4 layers x 128, as TT's), so every product is large enough to
+    // be split across two threads; TT's halfcheetah-medium search, whose steps cross crop
+    // boundaries (cache re-fills) from the third planning step on.
     let model = tt_model::testing::RandomTtModel::tt_sized(17, 6)
         .make_in(&Path::new(ROOT).join("target/test-models/threads"))
         .expect("tt.make_test_model");
-    let dir: PathBuf = Path::new(ROOT).join("target/cli-tests/thread-count");
+    let dir: PathBuf = Path::new(ROOT).join(format!("target/cli-tests/thread-count-{runtime}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let mut outputs = Vec::new();
@@ -96,6 +99,7 @@ fn one_and_two_intra_op_threads_give_the_same_records() {
             format!(
                 r#"name = "thread-count"
 output = "out"
+runtime = "{runtime}"
 episode_length = 6
 seeds = [0]
 
@@ -121,14 +125,39 @@ params = {{ horizon = 5, beam_width = 32, n_expand = 2 }}
         play(&config, threads);
         outputs.push(records(&sub.join("out")));
     }
-    let (one, two) = (&outputs[0], &outputs[1]);
+    let two = outputs.pop().unwrap();
+    let one = outputs.pop().unwrap();
+    [one, two]
+}
+
+/// Fails naming the first value that differs between the one- and two-thread records.
+fn assert_same_numbers(runtime: &str, [one, two]: &[Vec<Value>; 2]) {
     assert_eq!(one.len(), 2, "one record per decoder");
     assert_eq!(one.len(), two.len());
     for (a, b) in one.iter().zip(two) {
         let (a, b) = (numbers(a.clone()), numbers(b.clone()));
         if let Some(diff) = first_difference(&a, &b, "record") {
-            panic!("the intra-op thread count changed a record: {diff}");
+            panic!("the thread count changed a record on {runtime}: {diff}");
         }
+    }
+}
+
+#[test]
+fn one_and_two_intra_op_threads_give_the_same_records() {
+    let records = play_at_one_and_two_threads("onnx");
+    assert_same_numbers("onnx", &records);
+}
+
+#[test]
+fn one_and_two_native_threads_give_the_same_records() {
+    let records = play_at_one_and_two_threads("native");
+    assert_same_numbers("native", &records);
+    // The records say which runtime made them, and its runs have their own ids.
+    for r in &records[0] {
+        assert_eq!(r["runtime"], "native");
+        assert_eq!(r["provenance"]["versions"]["model_runtime"], "native");
+        assert_eq!(r["provenance"]["versions"]["native_threads"], "1");
+        assert!(r["provenance"]["versions"].get("onnxruntime").is_none());
     }
 }
 

@@ -29,8 +29,8 @@ pub struct RunArgs {
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
     threads: Option<std::num::NonZeroUsize>,
-    /// ONNX Runtime threads per episode (default: the cores divided among the episodes at
-    /// once). Recorded in every record; keep it fixed to reproduce records bit for bit.
+    /// Model threads per episode: ONNX Runtime's intra-op threads, or the native runtime's
+    /// (default: the cores divided among the episodes at once). Recorded in every record.
     #[arg(long)]
     intra_threads: Option<std::num::NonZeroUsize>,
 }
@@ -62,6 +62,7 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
     let runner = TaskRunner::new(
         registry,
         assets,
+        exp.runtime,
         args.intra_threads
             .map_or_else(|| intra_threads(threads), usize::from),
     );
@@ -89,7 +90,7 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// ONNX Runtime threads per session: the cores divided among the episodes running at once.
+/// Model threads per episode: the cores divided among the episodes running at once.
 fn intra_threads(episodes: usize) -> usize {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
     (cores / episodes).max(1)

@@ -10,16 +10,18 @@ use rand::SeedableRng;
 use tt_model::Discretizer;
 
 use super::episode_metrics::EpisodeMetrics;
+use super::models::LoadedModel;
 
 pub(super) fn play(
     registry: &Registry,
     spec: &RunSpec,
     id: EnvId,
     env: &mut dyn locomotion::Env,
-    model: &mut tt_model::OnnxModel,
+    model: &mut LoadedModel,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, RunError> {
     let meta = model.metadata().clone();
+    let model = model.sequence_model();
     let discretizer = Discretizer::from_metadata(&meta)
         .map_err(|e| RunError::new(format!("model {}: {e}", spec.model.display())))?;
     // The params are the registry's resolved table (what the record holds and the id hashes).

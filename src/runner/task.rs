@@ -1,4 +1,4 @@
-//! The runner the experiments crate drives: it caches env factories and ONNX sessions across
+//! The runner the experiments crate drives: it caches env factories and loaded models across
 //! episodes, plays each episode ([`super::episode::play`]) and names the versions of what it
 //! runs on for the records.
 
@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::sync::Mutex;
 
 use decoders::Registry;
-use experiments::{EpisodeObserver, EpisodeResult, EpisodeRunner, RunError, RunSpec};
+use experiments::{EpisodeObserver, EpisodeResult, EpisodeRunner, ModelRuntime, RunError, RunSpec};
 use locomotion::{EnvFactory, EnvId};
 use tt_model::OnnxOptions;
 
@@ -15,31 +15,34 @@ use super::models::ModelPool;
 use super::versions::onnxruntime_version;
 
 /// Plays episodes of any registered env with any exported model and any decoder of its
-/// [`Registry`]. Shared by all worker threads: MuJoCo models and ONNX sessions are loaded once
-/// and reused, each episode gets its own simulation state, decoder and generator.
+/// [`Registry`], on one model runtime. Shared by all worker threads: MuJoCo models and loaded
+/// models are loaded once and reused, each episode gets its own simulation state, decoder and
+/// generator.
 #[derive(Debug)]
 pub struct TaskRunner<'a> {
     registry: &'a Registry,
     assets: std::path::PathBuf,
     envs: Mutex<HashMap<EnvId, EnvFactory>>,
     models: ModelPool,
-    intra_threads: usize,
+    threads: usize,
 }
 
 impl<'a> TaskRunner<'a> {
     /// A runner building decoders with `registry`, reading MuJoCo assets from `assets`, whose
-    /// ONNX sessions use `intra_threads` threads each (1 when several episodes run at once, so
-    /// they do not oversubscribe).
-    pub fn new(registry: &'a Registry, assets: std::path::PathBuf, intra_threads: usize) -> Self {
+    /// models run on `runtime` with `threads` threads each (ONNX Runtime's intra-op threads, or
+    /// the native pass's; 1 when several episodes run at once, so they do not oversubscribe).
+    pub fn new(
+        registry: &'a Registry,
+        assets: std::path::PathBuf,
+        runtime: ModelRuntime,
+        threads: usize,
+    ) -> Self {
         TaskRunner {
             registry,
             assets,
             envs: Mutex::new(HashMap::new()),
-            models: ModelPool::new(OnnxOptions {
-                intra_threads: intra_threads.max(1),
-                ..OnnxOptions::default()
-            }),
-            intra_threads: intra_threads.max(1),
+            models: ModelPool::new(runtime, threads),
+            threads: threads.max(1),
         }
     }
 
@@ -77,6 +80,14 @@ impl EpisodeRunner for TaskRunner<'_> {
             .with_max_episode_steps(steps)
             .map_err(|e| RunError::new(format!("{id}: {e}")))?
             .make();
+        if spec.runtime != self.models.runtime() {
+            return Err(RunError::new(format!(
+                "run {} plays on {} but this runner loads models on {}",
+                spec.run_id,
+                spec.runtime,
+                self.models.runtime()
+            )));
+        }
         let mut model = self
             .models
             .take(&spec.model, &spec.model_hash)
@@ -92,21 +103,29 @@ impl EpisodeRunner for TaskRunner<'_> {
         // HEAD (and whether tracked files differed) when the binary's build script last ran.
         v.insert("pbs_build".into(), env!("PBS_BUILD_COMMIT").into());
         v.insert("mujoco".into(), mujoco_rs::mujoco_version().to_string());
-        v.insert("onnxruntime".into(), onnxruntime_version());
-        // Float reductions may group differently with another thread count, so a rerun that
-        // must match a record bit for bit uses the same count (`pbs run --intra-threads`).
-        v.insert(
-            "onnxruntime_intra_threads".into(),
-            self.intra_threads.to_string(),
-        );
-        // How cache re-fills ran: the paths agree only to float rounding. With a format 3 model
-        // (its hash is in the record) the prefix tree's unbranched stretches run as extend passes.
-        let options = self.models.options();
-        let extend = if options.extend { "on" } else { "off" };
-        v.insert(
-            "refill".into(),
-            format!("{} extend={extend}", options.refill),
-        );
+        v.insert("model_runtime".into(), self.models.runtime().to_string());
+        match self.models.runtime() {
+            ModelRuntime::Onnx => {
+                v.insert("onnxruntime".into(), onnxruntime_version());
+                // The records were found identical at 1 and 2 threads (tests/thread_count.rs);
+                // the count stays recorded so a rerun can use the same one.
+                v.insert("onnxruntime_intra_threads".into(), self.threads.to_string());
+                // How cache re-fills ran: the paths agree only to float rounding. With a format
+                // 3 model (its hash is in the record) the prefix tree's unbranched stretches run
+                // as extend passes.
+                let options = OnnxOptions::default();
+                let extend = if options.extend { "on" } else { "off" };
+                v.insert(
+                    "refill".into(),
+                    format!("{} extend={extend}", options.refill),
+                );
+            }
+            ModelRuntime::Native => {
+                // Every row is computed the same way at any count (tests/native_parity.rs).
+                v.insert("native_threads".into(), self.threads.to_string());
+                v.insert("refill".into(), "prefix-tree (native)".into());
+            }
+        }
         v
     }
 }

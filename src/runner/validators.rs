@@ -5,9 +5,11 @@
 use std::path::Path;
 
 use decoders::{ConfigError, Registry};
-use experiments::{DecoderValidator, EnvModelChecker, ModelInfo, ParamError};
+use experiments::{DecoderValidator, EnvModelChecker, ModelInfo, ModelRuntime, ParamError};
 use locomotion::EnvId;
-use tt_model::{ModelMetadata, OnnxModel, OnnxOptions};
+use tt_model::ModelMetadata;
+
+use super::models::LoadedModel;
 
 /// The config loader's view of a [`Registry`]: its decoder kinds, and each kind's parameters
 /// resolved (typed, defaults filled in, checked) by the registry.
@@ -43,7 +45,9 @@ fn param_error(e: ConfigError) -> ParamError {
 }
 
 /// Checks environment ids against locomotion's registry and a model directory's layout against
-/// its environment; the model is loaded once (graphs, checksums, probe run) to take its hash.
+/// its environment; the model is loaded once on the experiment's runtime (files, checksums, and
+/// for ONNX Runtime the graphs' probe run) to take its hash, so a model the runtime cannot run
+/// (a format 3 model on the native runtime) is refused before any episode.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct ModelChecker;
 
@@ -52,7 +56,7 @@ impl EnvModelChecker for ModelChecker {
         EnvId::ALL.iter().map(|id| id.to_string()).collect()
     }
 
-    fn check(&self, env: &str, model: &Path) -> Result<ModelInfo, String> {
+    fn check(&self, env: &str, model: &Path, runtime: ModelRuntime) -> Result<ModelInfo, String> {
         let id: EnvId = env.parse().map_err(|e| format!("{e}"))?;
         let meta_path = model.join("model.json");
         if !meta_path.is_file() {
@@ -64,11 +68,7 @@ impl EnvModelChecker for ModelChecker {
         }
         let meta = ModelMetadata::load(&meta_path).map_err(|e| e.to_string())?;
         check_layout(id, &meta, model)?;
-        let options = OnnxOptions {
-            intra_threads: 1,
-            ..OnnxOptions::default()
-        };
-        let loaded = OnnxModel::load(model, options).map_err(|e| e.to_string())?;
+        let loaded = LoadedModel::load(model, runtime, 1)?;
         Ok(ModelInfo {
             hash: loaded.model_hash().to_string(),
         })

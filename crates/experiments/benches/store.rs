@@ -24,6 +24,7 @@ fn record(i: usize) -> EpisodeRecord {
         swept: BTreeMap::new(),
         seed: i as u64,
         episode_length: 1000,
+        runtime: Default::default(),
         raw_return: 1234.5,
         normalized_return: 75.0,
         length: 1000,

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{DecoderEntry, EnvEntry, Locator, ReportSettings};
 use crate::error::ConfigError;
+use crate::model_runtime::ModelRuntime;
 use crate::schema::{RawConfig, RawSeeds};
 use crate::validate::Validators;
 
@@ -108,6 +109,7 @@ pub(crate) fn envs(
     loc: &Locator,
     raw: &RawConfig,
     base: &Path,
+    runtime: ModelRuntime,
     v: Validators<'_>,
 ) -> Result<Vec<EnvEntry>, ConfigError> {
     if raw.envs.is_empty() {
@@ -149,7 +151,7 @@ pub(crate) fn envs(
                 ),
             ));
         }
-        let info = v.models.check(&e.id, &model).map_err(|why| {
+        let info = v.models.check(&e.id, &model, runtime).map_err(|why| {
             loc.at(
                 &format!("env[{i}].model"),
                 format!(

@@ -9,6 +9,7 @@ use crate::checks::{
 };
 use crate::error::ConfigError;
 use crate::location::{line_column, SpanIndex};
+use crate::model_runtime::ModelRuntime;
 use crate::overrides::env_overrides;
 use crate::schema::RawConfig;
 use crate::sweep::{decoder_variants, parse_sweeps, Sweep, Variant};
@@ -90,6 +91,8 @@ pub struct Experiment {
     pub output: PathBuf,
     /// Episodes run at once.
     pub threads: usize,
+    /// The model runtime every episode plays on (`runtime`, default ONNX Runtime).
+    pub runtime: ModelRuntime,
     /// Maximum environment steps per episode.
     pub episode_length: u64,
     /// Evaluation seeds, each run for every env and decoder variant.
@@ -248,7 +251,11 @@ pub fn parse(
         MAX_EPISODE_LENGTH,
     )? as u64;
     let seeds = seeds(&loc, "seeds", &raw.seeds)?;
-    let mut envs = envs(&loc, &raw, &base, validators)?;
+    let runtime = match &raw.runtime {
+        None => ModelRuntime::default(),
+        Some(name) => name.parse().map_err(|why: String| loc.at("runtime", why))?,
+    };
+    let mut envs = envs(&loc, &raw, &base, runtime, validators)?;
     let decoders = decoders(&loc, &raw, validators)?;
     let sweeps = parse_sweeps(&loc, &raw.sweep, &decoders)?;
     for (j, (env, raw_env)) in envs.iter_mut().zip(&raw.envs).enumerate() {
@@ -268,6 +275,7 @@ pub fn parse(
         name: raw.name,
         output: normalize(&base.join(&raw.output)),
         threads,
+        runtime,
         episode_length,
         seeds,
         envs,

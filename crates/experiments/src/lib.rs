@@ -45,6 +45,7 @@ pub mod error;
 pub mod location;
 pub mod manifest;
 pub mod merge;
+pub mod model_runtime;
 pub mod overrides;
 pub mod plan;
 pub mod provenance;
@@ -66,6 +67,7 @@ pub use episode::{
     Replay, StepReport,
 };
 pub use error::{ConfigError, ExperimentError, RunError, StoreError};
+pub use model_runtime::ModelRuntime;
 pub use plan::{expand, RunSpec};
 pub use record::EpisodeRecord;
 pub use runner::{dry_run, run, Progress, RunOptions, RunSummary};

@@ -56,6 +56,7 @@ pub fn write_manifest(
         "commit": commit,
         "versions": versions,
         "episode_length": exp.episode_length,
+        "runtime": exp.runtime,
         "seeds": exp.seeds,
         "envs": envs,
         "decoders": decoders,

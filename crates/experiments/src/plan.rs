@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::config::Experiment;
+use crate::model_runtime::ModelRuntime;
 
 /// Everything an [`crate::EpisodeRunner`] needs to run one episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,6 +40,9 @@ pub struct RunSpec {
     pub seed: u64,
     /// Maximum steps.
     pub episode_length: u64,
+    /// The model runtime the episode plays on (ONNX Runtime where a stored spec predates it).
+    #[serde(default)]
+    pub runtime: ModelRuntime,
 }
 
 /// All runs of `exp`, ordered env, decoder variant, seed.
@@ -63,6 +67,7 @@ pub fn expand(exp: &Experiment) -> Vec<RunSpec> {
                         swept: variant.swept.clone(),
                         seed,
                         episode_length: exp.episode_length,
+                        runtime: exp.runtime,
                     };
                     spec.run_id = run_id(&spec);
                     spec.legacy_run_id = legacy_run_id(&spec, &written);
@@ -110,6 +115,11 @@ fn hash_run(version: &str, spec: &RunSpec, params: &toml::Table) -> String {
         "\nseed={}\nepisode_length={}\n",
         spec.seed, spec.episode_length
     ));
+    // Only a runtime other than ONNX Runtime joins the text, so ids made before the runtime
+    // was configurable stay valid for the runs they name.
+    if spec.runtime != ModelRuntime::Onnx {
+        text.push_str(&format!("runtime={}\n", spec.runtime));
+    }
     let digest = Sha256::digest(text.as_bytes());
     digest[..12].iter().map(|b| format!("{b:02x}")).collect()
 }

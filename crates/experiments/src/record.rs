@@ -65,6 +65,9 @@ pub struct EpisodeRecord {
     pub seed: u64,
     /// Configured maximum length.
     pub episode_length: u64,
+    /// The model runtime it played on (ONNX Runtime in records that predate the choice).
+    #[serde(default)]
+    pub runtime: crate::ModelRuntime,
     /// Undiscounted return.
     pub raw_return: f64,
     /// D4RL-normalised return.

@@ -151,6 +151,7 @@ pub fn run(
                             swept: spec.swept.clone(),
                             seed: spec.seed,
                             episode_length: spec.episode_length,
+                            runtime: spec.runtime,
                             raw_return: result.raw_return,
                             normalized_return: result.normalized_return,
                             length: result.length,

@@ -14,6 +14,8 @@ pub(crate) struct RawConfig {
     pub output: String,
     #[serde(default = "default_threads")]
     pub threads: i64,
+    #[serde(default)]
+    pub runtime: Option<String>,
     pub episode_length: i64,
     pub seeds: RawSeeds,
     #[serde(rename = "env")]
@@ -137,6 +139,7 @@ pub const SCHEMA_KEYS: &[&str] = &[
     "name",
     "output",
     "threads",
+    "runtime",
     "episode_length",
     "seeds",
     "seeds.start",

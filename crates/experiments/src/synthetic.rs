@@ -15,6 +15,7 @@ use crate::episode::{
     Diagnostics, EpisodeObserver, EpisodeResult, EpisodeRunner, Outcome, StepReport,
 };
 use crate::error::RunError;
+use crate::model_runtime::ModelRuntime;
 use crate::plan::RunSpec;
 use crate::validate::{DecoderValidator, EnvModelChecker, ModelInfo, ParamError};
 
@@ -218,7 +219,7 @@ impl EnvModelChecker for SyntheticModels {
             .to_vec()
     }
 
-    fn check(&self, env: &str, model: &Path) -> Result<ModelInfo, String> {
+    fn check(&self, env: &str, model: &Path, _: ModelRuntime) -> Result<ModelInfo, String> {
         let meta = model.join("model.json");
         let text = std::fs::read_to_string(&meta)
             .map_err(|e| format!("cannot read {}: {e}", meta.display()))?;

@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use crate::model_runtime::ModelRuntime;
+
 /// A decoder parameter problem, named by its dotted path inside the decoder's params table.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{}{message}", field.as_ref().map(|f| format!("`{f}`: ")).unwrap_or_default())]
@@ -49,8 +51,9 @@ pub struct ModelInfo {
 pub trait EnvModelChecker: Sync {
     /// Every accepted environment id, listed in errors as the allowed values.
     fn env_ids(&self) -> Vec<String>;
-    /// Inspects the model directory for `env`; an `Err` explains the mismatch.
-    fn check(&self, env: &str, model: &Path) -> Result<ModelInfo, String>;
+    /// Inspects the model directory for `env`, as `runtime` will load it (a model the
+    /// runtime cannot run is refused here); an `Err` explains the mismatch.
+    fn check(&self, env: &str, model: &Path, runtime: ModelRuntime) -> Result<ModelInfo, String>;
 }
 
 /// The checks a config is validated with.

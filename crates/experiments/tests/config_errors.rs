@@ -84,6 +84,14 @@ fn out_of_range() {
 }
 
 #[test]
+fn unknown_runtime_lists_runtimes() {
+    let to = "threads = 2\nruntime = \"ort\"";
+    let (msg, line, col) = error_of("threads = 2", to);
+    assert_eq!(msg, r#"unknown runtime "ort": allowed "onnx", "native""#);
+    assert_eq!((line, col), pos("threads = 2", to, "\"ort\""));
+}
+
+#[test]
 fn unknown_decoder_kind_lists_kinds() {
     let (msg, line, col) = error_of("kind = \"pbs\"", "kind = \"pbz\"");
     assert!(

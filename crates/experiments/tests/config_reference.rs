@@ -36,7 +36,12 @@ impl EnvModelChecker for AnyModel {
             .map(String::from)
             .to_vec()
     }
-    fn check(&self, _: &str, _: &std::path::Path) -> Result<ModelInfo, String> {
+    fn check(
+        &self,
+        _: &str,
+        _: &std::path::Path,
+        _: experiments::ModelRuntime,
+    ) -> Result<ModelInfo, String> {
         Ok(ModelInfo { hash: "doc".into() })
     }
 }
@@ -85,6 +90,7 @@ fn key_table_lists_exactly_the_schema_keys() {
 const EVERY_KEY: &str = r#"name = "every-key"
 output = "out"
 threads = 3
+runtime = "native"
 episode_length = 7
 seeds = { start = 5, count = 3 }
 
@@ -186,6 +192,7 @@ fn schema_keys_are_accepted_by_the_parser() {
         (exp.name.as_str(), exp.threads, exp.episode_length),
         ("every-key", 3, 7)
     );
+    assert_eq!(exp.runtime, experiments::ModelRuntime::Native);
     assert!(exp.output.ends_with("out"));
     assert_eq!(exp.seeds, vec![5, 6, 7]);
     let env = &exp.envs[0];

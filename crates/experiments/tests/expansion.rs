@@ -73,6 +73,28 @@ fn run_ids_ignore_formatting_but_not_content() {
 }
 
 #[test]
+fn the_native_runtime_gets_its_own_ids_and_onnx_keeps_its() {
+    // The reference is the id text as it was before `runtime` existed: writing the default
+    // out must not move an id, while the native runtime (other float rounding) must move all.
+    let base: BTreeSet<String> = runs_of(BASE).into_iter().map(|r| r.run_id).collect();
+    let with_key = |runtime: &str| -> Vec<experiments::RunSpec> {
+        runs_of(&BASE.replace(
+            "threads = 2",
+            &format!("threads = 2\nruntime = \"{runtime}\""),
+        ))
+    };
+    let onnx: BTreeSet<String> = with_key("onnx").into_iter().map(|r| r.run_id).collect();
+    assert_eq!(base, onnx);
+    let native = with_key("native");
+    assert!(native
+        .iter()
+        .all(|r| r.runtime == experiments::ModelRuntime::Native));
+    let native: BTreeSet<String> = native.into_iter().map(|r| r.run_id).collect();
+    assert_eq!(native.len(), base.len());
+    assert!(base.is_disjoint(&native));
+}
+
+#[test]
 fn dry_run_lists_every_run() {
     let dir = scratch("dry");
     let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();

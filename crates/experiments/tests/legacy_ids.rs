@@ -37,6 +37,7 @@ fn spec_of(r: &EpisodeRecord) -> RunSpec {
         swept: r.swept.clone(),
         seed: r.seed,
         episode_length: r.episode_length,
+        runtime: r.runtime,
     }
 }
 

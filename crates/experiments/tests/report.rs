@@ -26,6 +26,7 @@ fn record(dataset: &str, decoder: &str, seed: u64, ret: f64) -> EpisodeRecord {
         swept: BTreeMap::new(),
         seed,
         episode_length: 10,
+        runtime: Default::default(),
         raw_return: ret * 10.0,
         normalized_return: ret,
         length: 10,
