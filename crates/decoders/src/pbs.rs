@@ -134,6 +134,9 @@ pub struct Pbs {
     params: PbsParams,
     backends: Vec<Box<dyn QpBackend>>,
     tracker: SimilarityTracker,
+    /// The similarity matrix's buffer, handed to each step's problem and taken back after
+    /// the solve, so a step does not allocate (and fault in) N x N floats.
+    similarity: ndarray::Array2<f64>,
     last: LastStep,
 }
 
@@ -181,6 +184,7 @@ impl Pbs {
             params: params.clone(),
             backends,
             tracker: SimilarityTracker::new(1),
+            similarity: ndarray::Array2::zeros((0, 0)),
             last: LastStep::default(),
         })
     }
@@ -283,10 +287,13 @@ impl Decoder for Pbs {
             .collect();
         let sigma: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
         let mu = c.returns.to_vec();
+        let mut similarity =
+            std::mem::replace(&mut self.similarity, ndarray::Array2::zeros((0, 0)));
+        self.tracker.matrix_into(&mut similarity);
         let problem = PortfolioProblem::new(
             mu.clone(),
             sigma.clone(),
-            self.tracker.matrix(),
+            similarity,
             self.params.delta,
             self.params.alpha,
         )
@@ -295,6 +302,7 @@ impl Decoder for Pbs {
             reason: format!("problem: {e}"),
         })?;
         let solved = self.solve(&problem, diag);
+        self.similarity = problem.into_similarity();
         self.last = LastStep {
             weights: solved.as_ref().map(|p| p.weights.clone()),
             mu,

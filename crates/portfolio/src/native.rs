@@ -98,6 +98,16 @@ struct Workspace {
     /// Solutions of `Qt_FF a = mu_F` and `Qt_FF b = 1`, then the EQP point.
     a: Vec<f64>,
     b: Vec<f64>,
+    /// The forward halves `L^{-1} (mu_F - shift)` and `L^{-1} 1` of those solves. A factor row
+    /// depends only on the rows above it, so after a candidate enters only its new row is
+    /// solved, and after a removal only the rows from the removed position on: the same
+    /// arithmetic as a full forward solve, so the same bits.
+    ya: Vec<f64>,
+    yb: Vec<f64>,
+    /// How many leading entries of `ya` and `yb` hold for the current factor.
+    y_valid: usize,
+    /// The shift `ya` was solved with (a new one invalidates all of `ya`).
+    y_shift: f64,
     target: Vec<f64>,
     /// Scratch of support length.
     col: Vec<f64>,
@@ -155,9 +165,17 @@ impl Workspace {
         self.in_support.resize(n, false);
         self.w.clear();
         self.w.resize(n, 0.0);
-        for v in [&mut self.a, &mut self.b, &mut self.target, &mut self.col] {
+        for v in [
+            &mut self.a,
+            &mut self.b,
+            &mut self.ya,
+            &mut self.yb,
+            &mut self.target,
+            &mut self.col,
+        ] {
             v.clear();
         }
+        self.y_valid = 0;
         self.acc.clear();
         self.acc.resize(n, 0.0);
     }
@@ -249,12 +267,31 @@ impl Workspace {
             .iter()
             .map(|&i| mu[i])
             .fold(f64::NEG_INFINITY, f64::max);
+        if self.y_valid > 0 && shift.to_bits() != self.y_shift.to_bits() {
+            // `yb` does not depend on the shift; `ya` is solved again from its first row.
+            self.ya.clear();
+            self.ya.extend(self.support.iter().map(|&i| mu[i] - shift));
+            forward_rows(&self.l, n, 0, k, &mut self.ya);
+            self.yb.truncate(self.y_valid);
+            self.yb.resize(k, 1.0);
+            forward_rows(&self.l, n, self.y_valid, k, &mut self.yb);
+        } else {
+            let from = self.y_valid;
+            self.ya.truncate(from);
+            self.ya
+                .extend(self.support[from..].iter().map(|&i| mu[i] - shift));
+            forward_rows(&self.l, n, from, k, &mut self.ya);
+            self.yb.truncate(from);
+            self.yb.resize(k, 1.0);
+            forward_rows(&self.l, n, from, k, &mut self.yb);
+        }
+        self.y_valid = k;
+        self.y_shift = shift;
         self.a.clear();
-        self.a.extend(self.support.iter().map(|&i| mu[i] - shift));
+        self.a.extend_from_slice(&self.ya);
         self.b.clear();
-        self.b.resize(k, 1.0);
-        cholesky_solve(&self.l, n, k, &mut self.a);
-        cholesky_solve(&self.l, n, k, &mut self.b);
+        self.b.extend_from_slice(&self.yb);
+        backward_pair(&self.l, n, k, &mut self.a, &mut self.b);
         let sa: f64 = self.a.iter().sum();
         let sb: f64 = self.b.iter().sum();
         let nu = (1.0 - sa) / sb;
@@ -379,6 +416,7 @@ impl Workspace {
         }
         let i = self.support.remove(p);
         self.in_support[i] = false;
+        self.y_valid = self.y_valid.min(p);
     }
 }
 
@@ -392,10 +430,31 @@ fn not_converged(status: SolveStatus, iterations: usize) -> SolveError {
 
 /// Solves `L y = b` in place (L lower, row stride `n`, size `k`).
 fn forward(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
-    for r in 0..k {
+    forward_rows(l, n, 0, k, b);
+}
+
+/// Rows `from..k` of the forward solve `L y = b` in place, `b[..from]` already solved.
+fn forward_rows(l: &[f64], n: usize, from: usize, k: usize, b: &mut [f64]) {
+    for r in from..k {
         let row = &l[r * n..r * n + r];
         let s: f64 = row.iter().zip(&b[..r]).map(|(a, y)| a * y).sum();
         b[r] = (b[r] - s) / l[r * n + r];
+    }
+}
+
+/// [`backward`] for two right-hand sides at once: each factor row is read once, and each
+/// vector gets exactly the operations `backward` would give it.
+fn backward_pair(l: &[f64], n: usize, k: usize, y1: &mut [f64], y2: &mut [f64]) {
+    for r in (0..k).rev() {
+        let d = l[r * n + r];
+        let (x1, x2) = (y1[r] / d, y2[r] / d);
+        y1[r] = x1;
+        y2[r] = x2;
+        let row = &l[r * n..r * n + r];
+        for ((a, b), lrc) in y1[..r].iter_mut().zip(y2[..r].iter_mut()).zip(row) {
+            *a -= lrc * x1;
+            *b -= lrc * x2;
+        }
     }
 }
 
@@ -409,12 +468,6 @@ fn backward(l: &[f64], n: usize, k: usize, y: &mut [f64]) {
             *yc -= lrc * xr;
         }
     }
-}
-
-/// Solves `L L' x = b` in place.
-fn cholesky_solve(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
-    forward(l, n, k, b);
-    backward(l, n, k, b);
 }
 
 #[cfg(test)]

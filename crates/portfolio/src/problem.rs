@@ -76,31 +76,6 @@ impl PortfolioProblem {
         if !(alpha.is_finite() && alpha >= 0.0) {
             return Err(ProblemError::InvalidAlpha(alpha));
         }
-        for ((row, col), &value) in similarity.indexed_iter() {
-            if !value.is_finite() {
-                return Err(ProblemError::NonFiniteSimilarity { row, col, value });
-            }
-            if value.abs() > 1.0 + SIMILARITY_TOL {
-                return Err(ProblemError::SimilarityOutOfRange { row, col, value });
-            }
-        }
-        for i in 0..n {
-            let d = similarity[[i, i]];
-            if (d - 1.0).abs() > SIMILARITY_TOL {
-                return Err(ProblemError::NotUnitDiagonal { index: i, value: d });
-            }
-            for j in (i + 1)..n {
-                let (upper, lower) = (similarity[[i, j]], similarity[[j, i]]);
-                if (upper - lower).abs() > SIMILARITY_TOL {
-                    return Err(ProblemError::NotSymmetric {
-                        row: i,
-                        col: j,
-                        upper,
-                        lower,
-                    });
-                }
-            }
-        }
         // Take the buffer as is when it is already row-major (the usual case): no N^2 copy.
         let s = if similarity.is_standard_layout() {
             let (data, offset) = similarity.into_raw_vec_and_offset();
@@ -124,6 +99,7 @@ impl PortfolioProblem {
                 cols: n,
             });
         }
+        check_similarity(&s, n)?;
         Ok(Self {
             mu,
             u,
@@ -291,4 +267,71 @@ pub struct Kkt {
     pub complementarity: f64,
     /// The larger of the two: zero exactly at an optimum.
     pub residual: f64,
+}
+
+/// Checks `S` (row-major `n x n`): finite entries in `[-1, 1]`, unit diagonal, symmetric, all
+/// within [`SIMILARITY_TOL`]. A first pass over the buffer (and over 32 x 32 tiles for the
+/// symmetry, so the mirrored reads stay in cache) only decides whether all is well; when it is
+/// not, [`first_similarity_error`] names the first offending entry in the documented order.
+fn check_similarity(s: &[f64], n: usize) -> Result<(), ProblemError> {
+    let entries_ok = s.iter().all(|v| v.abs() <= 1.0 + SIMILARITY_TOL);
+    let diagonal_ok = (0..n).all(|i| (s[i * n + i] - 1.0).abs() <= SIMILARITY_TOL);
+    if entries_ok && diagonal_ok && is_symmetric(s, n) {
+        return Ok(());
+    }
+    match first_similarity_error(s, n) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Whether `|S_ij - S_ji| <= SIMILARITY_TOL` for every pair, tile by tile.
+fn is_symmetric(s: &[f64], n: usize) -> bool {
+    const TILE: usize = 32;
+    for bi in (0..n).step_by(TILE) {
+        for bj in (bi..n).step_by(TILE) {
+            for i in bi..(bi + TILE).min(n) {
+                let (from, to) = (bj.max(i + 1), (bj + TILE).min(n));
+                for j in from..to {
+                    if (s[i * n + j] - s[j * n + i]).abs() > SIMILARITY_TOL {
+                        return false;
+                    }
+                }
+            }
+        }
+    }
+    true
+}
+
+/// The first problem of `S` in the order the checks are documented: the entries row-major (a
+/// non-finite one, then one outside `[-1, 1]`), then row by row its diagonal entry and its
+/// upper-triangle entries against their mirrors. `None` when there is none.
+fn first_similarity_error(s: &[f64], n: usize) -> Option<ProblemError> {
+    for (k, &value) in s.iter().enumerate() {
+        let (row, col) = (k / n, k % n);
+        if !value.is_finite() {
+            return Some(ProblemError::NonFiniteSimilarity { row, col, value });
+        }
+        if value.abs() > 1.0 + SIMILARITY_TOL {
+            return Some(ProblemError::SimilarityOutOfRange { row, col, value });
+        }
+    }
+    for i in 0..n {
+        let d = s[i * n + i];
+        if (d - 1.0).abs() > SIMILARITY_TOL {
+            return Some(ProblemError::NotUnitDiagonal { index: i, value: d });
+        }
+        for j in (i + 1)..n {
+            let (upper, lower) = (s[i * n + j], s[j * n + i]);
+            if (upper - lower).abs() > SIMILARITY_TOL {
+                return Some(ProblemError::NotSymmetric {
+                    row: i,
+                    col: j,
+                    upper,
+                    lower,
+                });
+            }
+        }
+    }
+    None
 }

@@ -272,3 +272,74 @@ fn one_backend_solves_from_many_threads() {
         }
     }
 }
+
+/// The checks as a plain row-major scan over `S` (what `PortfolioProblem::new` must report
+/// whatever its own traversal): entries first, then row by row the diagonal and the mirror.
+fn reference_similarity_error(s: &Array2<f64>) -> Option<ProblemError> {
+    use ProblemError::*;
+    const TOL: f64 = 1e-12;
+    for ((row, col), &value) in s.indexed_iter() {
+        if !value.is_finite() {
+            return Some(NonFiniteSimilarity { row, col, value });
+        }
+        if value.abs() > 1.0 + TOL {
+            return Some(SimilarityOutOfRange { row, col, value });
+        }
+    }
+    let n = s.nrows();
+    for i in 0..n {
+        if (s[[i, i]] - 1.0).abs() > TOL {
+            return Some(NotUnitDiagonal {
+                index: i,
+                value: s[[i, i]],
+            });
+        }
+        for j in (i + 1)..n {
+            if (s[[i, j]] - s[[j, i]]).abs() > TOL {
+                return Some(NotSymmetric {
+                    row: i,
+                    col: j,
+                    upper: s[[i, j]],
+                    lower: s[[j, i]],
+                });
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn similarity_defects_are_reported_as_a_row_major_scan_finds_them() {
+    // Against the plain scan above, on valid matrices (sizes around the checker's 32-wide
+    // tiles) with zero to three planted defects of every kind.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for case in 0..600 {
+        let n = [1, 2, 5, 31, 32, 33, 64, 70][case % 8];
+        let mut s = Array2::from_shape_fn((n, n), |(i, j)| {
+            if i == j {
+                1.0
+            } else {
+                1.0 / (1.0 + (i as f64 - j as f64).abs())
+            }
+        });
+        for _ in 0..rng.random_range(0..4) {
+            let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+            s[[i, j]] = match rng.random_range(0..5) {
+                0 => f64::NAN,
+                1 => 1.5,
+                2 => -1.0 - 1e-9,
+                3 => s[[i, j]] + 1e-6,
+                _ => s[[i, j]] + 1e-13,
+            };
+        }
+        let want = reference_similarity_error(&s);
+        let got = make(vec![0.0; n], vec![1.0; n], s, 1.0, 0.1).err();
+        // NaN != NaN: compare the reports as text.
+        assert_eq!(
+            format!("{got:?}"),
+            format!("{want:?}"),
+            "case {case}, n = {n}"
+        );
+    }
+}
