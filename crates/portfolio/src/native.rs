@@ -306,13 +306,7 @@ impl Workspace {
         let p = data.p;
         let u = p.u();
         let mu = p.mu();
-        self.acc.iter_mut().for_each(|x| *x = 0.0);
-        for &i in &self.support {
-            let v = u[i] * self.w[i];
-            for (acc, s) in self.acc.iter_mut().zip(p.similarity_row(i)) {
-                *acc += v * s;
-            }
-        }
+        accumulate_rows(&mut self.acc, &self.support, u, &self.w, p);
         let mass: f64 = self.support.iter().map(|&i| self.w[i]).sum();
         let grad = |j: usize, acc: f64, w: f64| {
             data.two_delta * u[j] * acc + data.two_alpha * w + data.rho * mass - mu[j]
@@ -428,6 +422,51 @@ fn not_converged(status: SolveStatus, iterations: usize) -> SolveError {
     }
 }
 
+/// `acc = S_{:,F} (u_F * w_F)`, row by row of `S` in support order.
+///
+/// The hottest loop of a solve. Every entry gets the same multiplications and additions in
+/// the same order whatever the vector width, so where the CPU has AVX it runs four lanes
+/// instead of SSE2's two with identical results (no FMA: that would round differently).
+fn accumulate_rows(acc: &mut [f64], support: &[usize], u: &[f64], w: &[f64], p: &PortfolioProblem) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX, checked just above.
+        unsafe { accumulate_rows_avx(acc, support, u, w, p) };
+        return;
+    }
+    accumulate_rows_portable(acc, support, u, w, p);
+}
+
+/// [`accumulate_rows_portable`] compiled for AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn accumulate_rows_avx(
+    acc: &mut [f64],
+    support: &[usize],
+    u: &[f64],
+    w: &[f64],
+    p: &PortfolioProblem,
+) {
+    accumulate_rows_portable(acc, support, u, w, p);
+}
+
+#[inline(always)]
+fn accumulate_rows_portable(
+    acc: &mut [f64],
+    support: &[usize],
+    u: &[f64],
+    w: &[f64],
+    p: &PortfolioProblem,
+) {
+    acc.iter_mut().for_each(|x| *x = 0.0);
+    for &i in support {
+        let v = u[i] * w[i];
+        for (a, s) in acc.iter_mut().zip(p.similarity_row(i)) {
+            *a += v * s;
+        }
+    }
+}
+
 /// Solves `L y = b` in place (L lower, row stride `n`, size `k`).
 fn forward(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
     forward_rows(l, n, 0, k, b);
@@ -484,6 +523,23 @@ mod tests {
         }
         .problem(seed, 1.0, alpha)
         .unwrap()
+    }
+
+    #[test]
+    fn the_avx_accumulation_gives_the_portable_bits() {
+        // Against the portable loop itself (SSE2 or scalar): the dispatched accumulation must
+        // give every entry the same bits, on supports of every size up to the whole set.
+        let p = problem(70, 5, 0.1);
+        let u = p.u().to_vec();
+        let w: Vec<f64> = (0..70).map(|i| 1.0 / (1.0 + i as f64)).collect();
+        for k in [1, 3, 8, 33, 70] {
+            let support: Vec<usize> = (0..k).map(|m| (m * 37) % 70).collect();
+            let (mut fast, mut plain) = (vec![7.0; 70], vec![-1.0; 70]);
+            accumulate_rows(&mut fast, &support, &u, &w, &p);
+            accumulate_rows_portable(&mut plain, &support, &u, &w, &p);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&plain), "support of {k}");
+        }
     }
 
     /// Dense Cholesky of `Qt_FF` from scratch (textbook algorithm, independent of the updates).
