@@ -76,6 +76,71 @@ pub struct SimilarityTracker {
     matches8: Vec<u8>,
 }
 
+/// Adds to each row `i` of `counts` (`m x m`) its matches with every row over the
+/// position-major byte tokens: `counts[i][j] += #{k : tokens[k][i] == tokens[k][j]}`.
+///
+/// Integer counts are exact at any width, so where the CPU has AVX2 the comparisons run 32
+/// lanes wide instead of SSE2's 16.
+fn count_byte_matches(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { count_byte_matches_avx2(tokens, matches, counts, m) };
+        return;
+    }
+    count_byte_matches_portable(tokens, matches, counts, m);
+}
+
+/// [`count_byte_matches_portable`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn count_byte_matches_avx2(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) {
+    count_byte_matches_portable(tokens, matches, counts, m);
+}
+
+#[inline(always)]
+fn count_byte_matches_portable(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) {
+    for i in 0..m {
+        matches.iter_mut().for_each(|a| *a = 0);
+        for pos in tokens.chunks_exact(m) {
+            let ti = pos[i];
+            for (a, &tj) in matches.iter_mut().zip(pos) {
+                *a += u8::from(tj == ti);
+            }
+        }
+        let row = &mut counts[i * m..(i + 1) * m];
+        for (c, &a) in row.iter_mut().zip(&*matches) {
+            *c += u32::from(a);
+        }
+    }
+}
+
+/// `out = counts * scale`, entry by entry (one rounding each, so the same bits at any width;
+/// AVX where the CPU has it).
+fn scale_counts(out: &mut [f64], counts: &[u32], scale: f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { scale_counts_avx2(out, counts, scale) };
+        return;
+    }
+    scale_counts_portable(out, counts, scale);
+}
+
+/// [`scale_counts_portable`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn scale_counts_avx2(out: &mut [f64], counts: &[u32], scale: f64) {
+    scale_counts_portable(out, counts, scale);
+}
+
+#[inline(always)]
+fn scale_counts_portable(out: &mut [f64], counts: &[u32], scale: f64) {
+    for (o, &c) in out.iter_mut().zip(counts) {
+        *o = c as f64 * scale;
+    }
+}
+
 impl SimilarityTracker {
     /// `rows` empty sequences; their similarity is all ones by convention (see [`smc_matrix`]).
     pub fn new(rows: usize) -> Self {
@@ -136,19 +201,7 @@ impl SimilarityTracker {
             }
             self.matches8.clear();
             self.matches8.resize(m, 0);
-            for i in 0..m {
-                self.matches8.iter_mut().for_each(|a| *a = 0);
-                for pos in self.tokens8.chunks_exact(m) {
-                    let ti = pos[i];
-                    for (a, &tj) in self.matches8.iter_mut().zip(pos) {
-                        *a += u8::from(tj == ti);
-                    }
-                }
-                let row = &mut self.next[i * m..(i + 1) * m];
-                for (c, &a) in row.iter_mut().zip(&self.matches8) {
-                    *c += u32::from(a);
-                }
-            }
+            count_byte_matches(&self.tokens8, &mut self.matches8, &mut self.next, m);
         } else {
             self.tokens.clear();
             self.tokens.resize(d * m, 0);
@@ -201,17 +254,18 @@ impl SimilarityTracker {
         if out.dim() != (n, n) {
             *out = Array2::zeros((n, n));
         }
-        let scale = if self.length == 0 {
-            0.0
-        } else {
-            1.0 / self.length as f64
-        };
-        for (o, &c) in out.iter_mut().zip(&self.counts) {
-            *o = if self.length == 0 {
-                1.0
-            } else {
-                c as f64 * scale
-            };
+        if self.length == 0 {
+            out.fill(1.0);
+            return;
+        }
+        let scale = 1.0 / self.length as f64;
+        match out.as_slice_mut() {
+            Some(o) => scale_counts(o, &self.counts, scale),
+            None => {
+                for (o, &c) in out.iter_mut().zip(&self.counts) {
+                    *o = c as f64 * scale;
+                }
+            }
         }
     }
 
