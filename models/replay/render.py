@@ -6,6 +6,11 @@ needs an OpenGL context without a display: EGL by default (`MUJOCO_GL=egl`, Mesa
 `scripts/setup.sh` installs), or `MUJOCO_GL=osmesa`.
 
 Usage: python -m replay.render RECORDS.jsonl OUT.gif [--run RUN_ID] [--every 4] [--size 200]
+       python -m replay.render RESULTS_DIR OUT.gif --median --dataset LABEL --decoder NAME
+
+`--median` picks the cell's median episode by return: of the records of that dataset row and
+decoder entry, sorted by return (then run id), the one in the middle; of an even count, the
+lower of the two middle ones.
 """
 
 from __future__ import annotations
@@ -36,6 +41,30 @@ def find(records: Path, run: str | None) -> dict:
             if run is None or r["run_id"] == run:
                 return r
     raise KeyError(f"{records}: no record of run {run}")
+
+
+def read_records(path: Path) -> list[dict]:
+    """Every record of a JSONL file, or of a results directory's `records/*.jsonl`."""
+    files = sorted((path / "records").glob("*.jsonl")) if path.is_dir() else [path]
+    if not files:
+        raise FileNotFoundError(f"{path}: no records/*.jsonl")
+    out = []
+    for f in files:
+        with open(f) as lines:
+            out.extend(json.loads(line) for line in lines if line.strip())
+    return out
+
+
+def median_record(records: list[dict], dataset: str, decoder: str) -> dict:
+    """The median episode by return of the cell (`dataset`, `decoder`); of an even count, the
+    lower middle one. Ties in return are ordered by run id, so the choice is reproducible."""
+    cell = [r for r in records if r["dataset"] == dataset and r["decoder"] == decoder]
+    if not cell:
+        cells = sorted({(r["dataset"], r["decoder"]) for r in records})
+        raise KeyError(f"no records of dataset {dataset!r} with decoder {decoder!r}; the records "
+                       f"hold {', '.join(f'{d}/{k}' for d, k in cells)}")
+    cell.sort(key=lambda r: (r["raw_return"], r["run_id"]))
+    return cell[(len(cell) - 1) // 2]
 
 
 def frames(record: dict, every: int, size: int) -> list[np.ndarray]:
@@ -75,14 +104,26 @@ def write_gif(images: list[np.ndarray], path: Path, fps: float, colours: int = 6
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("records", type=Path, help="a records/*.jsonl file")
+    parser.add_argument("records", type=Path, help="a records/*.jsonl file (or, with --median, a "
+                        "results directory)")
     parser.add_argument("out", type=Path, help="the GIF to write")
     parser.add_argument("--run", help="run id (default: the file's first record)")
+    parser.add_argument("--median", action="store_true", help="the median episode by return of "
+                        "the cell --dataset / --decoder")
+    parser.add_argument("--dataset", help="with --median: the dataset row (env.dataset label)")
+    parser.add_argument("--decoder", help="with --median: the decoder entry (decoder.name)")
     parser.add_argument("--every", type=int, default=4, help="steps per frame")
     parser.add_argument("--size", type=int, default=200, help="frame width and height, pixels")
     parser.add_argument("--fps", type=float, default=25.0)
     args = parser.parse_args(argv)
-    record = find(args.records, args.run)
+    if args.median:
+        if args.run or not (args.dataset and args.decoder):
+            parser.error("--median needs --dataset and --decoder, and no --run")
+        record = median_record(read_records(args.records), args.dataset, args.decoder)
+    elif args.dataset or args.decoder:
+        parser.error("--dataset and --decoder select a cell only with --median")
+    else:
+        record = find(args.records, args.run)
     images = frames(record, args.every, args.size)
     write_gif(images, args.out, args.fps)
     print(f"{args.out}: run {record['run_id']} ({record['env']}, {record['decoder']}, seed "

@@ -111,3 +111,27 @@ def test_render_refuses_a_record_without_replay():
     del rec["replay"]
     with pytest.raises(ValueError, match="no replay"):
         frames(rec, every=4, size=64)
+
+
+def test_the_median_episode_of_a_cell(tmp_path):
+    """By hand: returns 5, 1, 3, 9 in one cell give the lower middle one, 3; an odd cell its
+    middle; records of other cells are ignored, and a missing cell names the cells there are."""
+    from replay.render import median_record, read_records
+
+    def rec(run, dataset, decoder, ret):
+        return {"run_id": run, "dataset": dataset, "decoder": decoder, "raw_return": ret}
+
+    rows = [rec("a", "hop", "pbs", 5.0), rec("b", "hop", "pbs", 1.0), rec("c", "hop", "pbs", 3.0),
+            rec("d", "hop", "pbs", 9.0), rec("e", "hop", "beam", 100.0), rec("f", "cheetah", "pbs", 0.0)]
+    (tmp_path / "records").mkdir()
+    with open(tmp_path / "records" / "x.jsonl", "w") as f:
+        f.write("\n".join(json.dumps(r) for r in rows) + "\n")
+    records = read_records(tmp_path)
+    assert len(records) == 6
+    assert median_record(records, "hop", "pbs")["run_id"] == "c"
+    assert median_record([rows[0], rows[1], rows[3]], "hop", "pbs")["run_id"] == "a"  # 1, 5, 9
+    # equal returns: the run id decides
+    tied = [rec("z", "hop", "pbs", 2.0), rec("y", "hop", "pbs", 2.0)]
+    assert median_record(tied, "hop", "pbs")["run_id"] == "y"
+    with pytest.raises(KeyError, match="cheetah/pbs"):
+        median_record(records, "walker", "pbs")
