@@ -107,14 +107,21 @@ fn erf(x: f32) -> f32 {
 }
 
 /// `x W^T + b`, optionally followed by TT's exact GELU.
+///
+/// The output starts as the bias and the product is added to it (`C = A B + 1 * C`), which
+/// spares zeroing the output and a separate pass for the bias. Where the product's inner
+/// dimension fits one of `matrixmultiply`'s blocks (256 for `f32`: every layer of a 64-wide
+/// model) each entry is the rounded product plus the bias, rounded: the bits of adding the bias
+/// afterwards. Past it, the bias joins the first block's partial sum, another rounding order.
 fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool) -> Array2<f32> {
     let out = l.weight_t.ncols();
-    let mut y = Array2::zeros((x.nrows(), out));
-    general_mat_mul(1.0, &x, &l.weight_t, 0.0, &mut y);
-    let data = y.as_slice_mut().expect("standard layout");
-    for row in data.chunks_exact_mut(out) {
-        row.iter_mut().zip(&l.bias).for_each(|(v, b)| *v += b);
+    let mut init = Vec::with_capacity(x.nrows() * out);
+    for _ in 0..x.nrows() {
+        init.extend_from_slice(&l.bias);
     }
+    let mut y = Array2::from_shape_vec((x.nrows(), out), init).expect("rows x outputs");
+    general_mat_mul(1.0, &x, &l.weight_t, 1.0, &mut y);
+    let data = y.as_slice_mut().expect("standard layout");
     if gelu {
         data.iter_mut()
             .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
