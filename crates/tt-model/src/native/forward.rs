@@ -75,14 +75,26 @@ fn layer_norm(x: &Array2<f32>, n: &Norm) -> Array2<f32> {
         .expect("standard layout")
         .chunks_exact_mut(e)
     {
-        let mean = row.iter().sum::<f32>() / e as f32;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / e as f32;
+        let mean = lane_sum(row.iter().copied()) / e as f32;
+        let var = lane_sum(row.iter().map(|v| (v - mean) * (v - mean))) / e as f32;
         let inv = 1.0 / (var + LN_EPS).sqrt();
         for ((v, w), b) in row.iter_mut().zip(&n.weight).zip(&n.bias) {
             *v = (*v - mean) * inv * w + b;
         }
     }
     out
+}
+
+/// `sum(values)` in eight interleaved partial sums, added up in a fixed order at the end: the
+/// same order wherever a row is computed, and eight independent chains instead of one that
+/// waits on every addition (a LayerNorm row's sums were latency-bound).
+#[inline]
+fn lane_sum(values: impl Iterator<Item = f32>) -> f32 {
+    let mut acc = [0.0f32; 8];
+    for (i, v) in values.enumerate() {
+        acc[i % 8] += v;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
 /// `erf(x)` as a rational function of `x` on [-4, 4] (outside, erf is ±1 in f32), the form
