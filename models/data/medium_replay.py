@@ -53,6 +53,14 @@ def checkpoint_step(run: Path) -> int:
     return int(json.loads(path.read_text()).get("checkpoint_step", 0))
 
 
+def build_command(env_id: str, run: Path, minari_root: Path) -> list[str]:
+    """The dataset build. `--no-policy-dir`: the committed manifest and SAC run record are the
+    reference a rebuild is compared with, so a rebuild never writes over them (its own manifest
+    is the dataset directory's `manifest.json`)."""
+    return [sys.executable, "-m", "data.build_dataset", "--env", env_id, "--kind", "medium-replay",
+            "--run", str(run), "--minari-root", str(minari_root), "--skip-existing", "--no-policy-dir"]
+
+
 def compare(built: dict, committed: dict) -> list[str]:
     """What differs between a rebuilt dataset's manifest and the committed one (empty: identical)."""
     diffs = []
@@ -80,8 +88,7 @@ def main(argv=None) -> int:
         subprocess.run([sys.executable, "-m", "data.train_sac", "--env", args.env, "--steps", str(stop),
                         "--out", str(args.run), "--seed", str(committed["behaviour_policy"]["sac_config"]["seed"])],
                        check=True)
-    subprocess.run([sys.executable, "-m", "data.build_dataset", "--env", args.env, "--kind", "medium-replay",
-                    "--run", str(args.run), "--minari-root", str(args.minari_root), "--skip-existing"], check=True)
+    subprocess.run(build_command(args.env, args.run, args.minari_root), check=True)
     built = json.loads((args.minari_root / dataset_id(args.env, "medium-replay") / "manifest.json").read_text())
     diffs = compare(built, committed)
     if diffs:

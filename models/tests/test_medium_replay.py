@@ -3,7 +3,9 @@ that reports a rebuilt dataset's differences."""
 
 import copy
 
-from data.medium_replay import committed_manifest, compare, stops
+from pathlib import Path
+
+from data.medium_replay import build_command, committed_manifest, compare, stops
 
 
 def test_stops_replay_the_recorded_resumes_before_the_medium_step():
@@ -23,3 +25,10 @@ def test_compare_names_each_difference():
     diffs = compare(rebuilt, committed)
     assert [d.split(":")[0] for d in diffs] == ["episodes", "content_sha256", "resume_cuts"]
     assert "150000" in diffs[-1]
+
+
+def test_a_rebuild_leaves_the_committed_records_alone():
+    # A rebuild on another CPU is another dataset: the committed manifest and SAC run record
+    # stay the reference it is compared with.
+    cmd = build_command("Walker2d-v5", Path("run"), Path("root"))
+    assert "--no-policy-dir" in cmd and "--policy-dir" not in cmd
