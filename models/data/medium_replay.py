@@ -78,9 +78,11 @@ def main(argv=None) -> int:
     p.add_argument("--env", required=True, help="Gymnasium id, e.g. Hopper-v5")
     p.add_argument("--run", type=Path, required=True, help="the SAC run directory (made or resumed here)")
     p.add_argument("--minari-root", type=Path, required=True)
+    p.add_argument("--manifest", type=Path, help="replay the stops of this dataset manifest instead of "
+                   "the committed one, e.g. a rebuild's under policies/<env>/rebuilt/")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    committed = committed_manifest(args.env)
+    committed = json.loads(args.manifest.read_text()) if args.manifest else committed_manifest(args.env)
     for stop in stops(committed):
         if checkpoint_step(args.run) >= stop:
             continue
