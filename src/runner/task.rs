@@ -67,6 +67,14 @@ impl EpisodeRunner for TaskRunner<'_> {
         spec: &RunSpec,
         observer: &mut dyn EpisodeObserver,
     ) -> Result<EpisodeResult, RunError> {
+        if spec.runtime != self.models.runtime() {
+            return Err(RunError::new(format!(
+                "run {} plays on {} but this runner loads models on {}",
+                spec.run_id,
+                spec.runtime,
+                self.models.runtime()
+            )));
+        }
         let id: EnvId = spec
             .env
             .parse()
@@ -80,14 +88,6 @@ impl EpisodeRunner for TaskRunner<'_> {
             .with_max_episode_steps(steps)
             .map_err(|e| RunError::new(format!("{id}: {e}")))?
             .make();
-        if spec.runtime != self.models.runtime() {
-            return Err(RunError::new(format!(
-                "run {} plays on {} but this runner loads models on {}",
-                spec.run_id,
-                spec.runtime,
-                self.models.runtime()
-            )));
-        }
         let mut model = self
             .models
             .take(&spec.model, &spec.model_hash)
