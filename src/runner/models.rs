@@ -18,19 +18,23 @@ pub enum LoadedModel {
     Native(NativeModel),
 }
 
+/// The options ONNX Runtime models load with at `threads` intra-op threads (what the records'
+/// provenance describes).
+pub fn onnx_options(threads: usize) -> OnnxOptions {
+    OnnxOptions {
+        intra_threads: threads.max(1),
+        ..OnnxOptions::default()
+    }
+}
+
 impl LoadedModel {
     /// Loads `dir` on `runtime` with `threads` threads per pass.
     pub fn load(dir: &Path, runtime: ModelRuntime, threads: usize) -> Result<Self, String> {
         let threads = threads.max(1);
         let loaded = match runtime {
-            ModelRuntime::Onnx => OnnxModel::load(
-                dir,
-                OnnxOptions {
-                    intra_threads: threads,
-                    ..OnnxOptions::default()
-                },
-            )
-            .map(LoadedModel::Onnx),
+            ModelRuntime::Onnx => {
+                OnnxModel::load(dir, onnx_options(threads)).map(LoadedModel::Onnx)
+            }
             ModelRuntime::Native => NativeModel::load(
                 dir,
                 NativeOptions {

@@ -8,10 +8,9 @@ use std::sync::Mutex;
 use decoders::Registry;
 use experiments::{EpisodeObserver, EpisodeResult, EpisodeRunner, ModelRuntime, RunError, RunSpec};
 use locomotion::{EnvFactory, EnvId};
-use tt_model::OnnxOptions;
 
 use super::episode::play;
-use super::models::ModelPool;
+use super::models::{onnx_options, ModelPool};
 use super::versions::onnxruntime_version;
 
 /// Plays episodes of any registered env with any exported model and any decoder of its
@@ -113,7 +112,7 @@ impl EpisodeRunner for TaskRunner<'_> {
                 // How cache re-fills ran: the paths agree only to float rounding. With a format
                 // 3 model (its hash is in the record) the prefix tree's unbranched stretches run
                 // as extend passes.
-                let options = OnnxOptions::default();
+                let options = onnx_options(self.threads);
                 let extend = if options.extend { "on" } else { "off" };
                 v.insert(
                     "refill".into(),

@@ -184,7 +184,7 @@ impl Pbs {
             params: params.clone(),
             backends,
             tracker: SimilarityTracker::new(1),
-            similarity: ndarray::Array2::zeros((0, 0)),
+            similarity: ndarray::Array2::default((0, 0)),
             last: LastStep::default(),
         })
     }
@@ -287,8 +287,7 @@ impl Decoder for Pbs {
             .collect();
         let sigma: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
         let mu = c.returns.to_vec();
-        let mut similarity =
-            std::mem::replace(&mut self.similarity, ndarray::Array2::zeros((0, 0)));
+        let mut similarity = std::mem::take(&mut self.similarity);
         self.tracker.matrix_into(&mut similarity);
         let problem = PortfolioProblem::new(
             mu.clone(),

@@ -9,6 +9,31 @@
 
 #![deny(missing_docs)]
 
+/// `fn $name(args)` that runs the function `$portable` (an `#[inline(always)]` loop) compiled
+/// with the target feature `$feature` where the CPU has it, and as built otherwise. Only for
+/// loops whose every value gets the same operations in the same order at any vector width
+/// (Rust never fuses a multiply and an add on its own), so both paths give the same bits.
+macro_rules! wider_where_available {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) = $portable:ident, $feature:tt) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = $feature)]
+                fn wide($($arg: $ty),*) {
+                    $portable($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!($feature) {
+                    // SAFETY: the CPU supports the feature, checked just above.
+                    unsafe { wide($($arg),*) };
+                    return;
+                }
+            }
+            $portable($($arg),*)
+        }
+    };
+}
+
 mod backend;
 mod clarabel_backend;
 mod error;

@@ -267,24 +267,20 @@ impl Workspace {
             .iter()
             .map(|&i| mu[i])
             .fold(f64::NEG_INFINITY, f64::max);
-        if self.y_valid > 0 && shift.to_bits() != self.y_shift.to_bits() {
-            // `yb` does not depend on the shift; `ya` is solved again from its first row.
-            self.ya.clear();
-            self.ya.extend(self.support.iter().map(|&i| mu[i] - shift));
-            forward_rows(&self.l, n, 0, k, &mut self.ya);
-            self.yb.truncate(self.y_valid);
-            self.yb.resize(k, 1.0);
-            forward_rows(&self.l, n, self.y_valid, k, &mut self.yb);
+        // `yb` does not depend on the shift; a new shift solves `ya` again from its first row.
+        let from_b = self.y_valid;
+        let from_a = if shift.to_bits() == self.y_shift.to_bits() {
+            from_b
         } else {
-            let from = self.y_valid;
-            self.ya.truncate(from);
-            self.ya
-                .extend(self.support[from..].iter().map(|&i| mu[i] - shift));
-            forward_rows(&self.l, n, from, k, &mut self.ya);
-            self.yb.truncate(from);
-            self.yb.resize(k, 1.0);
-            forward_rows(&self.l, n, from, k, &mut self.yb);
-        }
+            0
+        };
+        self.ya.truncate(from_a);
+        self.ya
+            .extend(self.support[from_a..].iter().map(|&i| mu[i] - shift));
+        forward_rows(&self.l, n, from_a, k, &mut self.ya);
+        self.yb.truncate(from_b);
+        self.yb.resize(k, 1.0);
+        forward_rows(&self.l, n, from_b, k, &mut self.yb);
         self.y_valid = k;
         self.y_shift = shift;
         self.a.clear();
@@ -422,32 +418,16 @@ fn not_converged(status: SolveStatus, iterations: usize) -> SolveError {
     }
 }
 
-/// `acc = S_{:,F} (u_F * w_F)`, row by row of `S` in support order.
-///
-/// The hottest loop of a solve. Every entry gets the same multiplications and additions in
-/// the same order whatever the vector width, so where the CPU has AVX it runs four lanes
-/// instead of SSE2's two with identical results (no FMA: that would round differently).
-fn accumulate_rows(acc: &mut [f64], support: &[usize], u: &[f64], w: &[f64], p: &PortfolioProblem) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX, checked just above.
-        unsafe { accumulate_rows_avx(acc, support, u, w, p) };
-        return;
-    }
-    accumulate_rows_portable(acc, support, u, w, p);
-}
-
-/// [`accumulate_rows_portable`] compiled for AVX.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn accumulate_rows_avx(
-    acc: &mut [f64],
-    support: &[usize],
-    u: &[f64],
-    w: &[f64],
-    p: &PortfolioProblem,
-) {
-    accumulate_rows_portable(acc, support, u, w, p);
+wider_where_available! {
+    /// `acc = S_{:,F} (u_F * w_F)`, row by row of `S` in support order: the hottest loop of a
+    /// solve, four lanes wide where the CPU has AVX instead of SSE2's two, with the same bits.
+    fn accumulate_rows(
+        acc: &mut [f64],
+        support: &[usize],
+        u: &[f64],
+        w: &[f64],
+        p: &PortfolioProblem,
+    ) = accumulate_rows_portable, "avx"
 }
 
 #[inline(always)]

@@ -76,26 +76,12 @@ pub struct SimilarityTracker {
     matches8: Vec<u8>,
 }
 
-/// Adds to each row `i` of `counts` (`m x m`) its matches with every row over the
-/// position-major byte tokens: `counts[i][j] += #{k : tokens[k][i] == tokens[k][j]}`.
-///
-/// Integer counts are exact at any width, so where the CPU has AVX2 the comparisons run 32
-/// lanes wide instead of SSE2's 16.
-fn count_byte_matches(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { count_byte_matches_avx2(tokens, matches, counts, m) };
-        return;
-    }
-    count_byte_matches_portable(tokens, matches, counts, m);
-}
-
-/// [`count_byte_matches_portable`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn count_byte_matches_avx2(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) {
-    count_byte_matches_portable(tokens, matches, counts, m);
+wider_where_available! {
+    /// Adds to each row `i` of `counts` (`m x m`) its matches with every row over the
+    /// position-major byte tokens: `counts[i][j] += #{k : tokens[k][i] == tokens[k][j]}`.
+    /// Integer counts are exact at any width: 32 lanes where the CPU has AVX2, else SSE2's 16.
+    fn count_byte_matches(tokens: &[u8], matches: &mut [u8], counts: &mut [u32], m: usize) =
+        count_byte_matches_portable, "avx2"
 }
 
 #[inline(always)]
@@ -115,23 +101,10 @@ fn count_byte_matches_portable(tokens: &[u8], matches: &mut [u8], counts: &mut [
     }
 }
 
-/// `out = counts * scale`, entry by entry (one rounding each, so the same bits at any width;
-/// AVX where the CPU has it).
-fn scale_counts(out: &mut [f64], counts: &[u32], scale: f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { scale_counts_avx2(out, counts, scale) };
-        return;
-    }
-    scale_counts_portable(out, counts, scale);
-}
-
-/// [`scale_counts_portable`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn scale_counts_avx2(out: &mut [f64], counts: &[u32], scale: f64) {
-    scale_counts_portable(out, counts, scale);
+wider_where_available! {
+    /// `out = counts * scale`, entry by entry (one rounding each, so the same bits at any
+    /// width; AVX2 where the CPU has it).
+    fn scale_counts(out: &mut [f64], counts: &[u32], scale: f64) = scale_counts_portable, "avx2"
 }
 
 #[inline(always)]
