@@ -162,7 +162,7 @@ impl LogitFilter for TopP {
 
 /// Sorts probabilities ascending. They are never negative, and the bit patterns of
 /// non-negative floats order as their values, so sorting the bits as integers gives the order
-/// `f64::total_cmp` gives, about 2.5 times faster on a 101-token row.
+/// `f64::total_cmp` gives, with integer comparisons.
 fn sort_probabilities(p: &mut [f64]) {
     p.sort_unstable_by_key(|x| x.to_bits());
 }
