@@ -1,6 +1,7 @@
 //! The Trajectory Transformer's forward pass over new tokens of the segment tree, with the
 //! attention read per segment: the keys and values of a segment that several queries share
-//! are read once for all of them (tree or cascade attention), rather than once per beam.
+//! are stored once and read by all of them in turn while they are in cache (tree or cascade
+//! attention), rather than copied per beam.
 //!
 //! The arithmetic is TT's (`models/tt/model.py`): pre-LayerNorm blocks, causal attention in
 //! which no position attends to a value token, exact (erf) GELU, final LayerNorm and the
@@ -11,11 +12,12 @@
 //! its own rows. Each row is computed the same way whatever part it is in, so the numbers do
 //! not depend on the number of threads.
 
+use super::attend;
 use super::tree::Tree;
 use super::weights::{Linear, Norm, Weights};
 use crate::Token;
 use ndarray::linalg::general_mat_mul;
-use ndarray::{s, Array2, ArrayView2, ArrayViewMut2};
+use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -57,12 +59,6 @@ impl Counts {
 }
 
 const LN_EPS: f32 = 1e-5;
-
-/// Rows of an attention read below which it runs as dot products rather than a matrix product
-/// (whose packing costs more than it saves for a row or two). The two round differently, so
-/// the choice counts the readers of the whole pass: it depends on the tree, never on how the
-/// pass is split over threads.
-const GEMM_MIN_ROWS: usize = 4;
 
 /// Rows per part below which a pass is not split.
 const MIN_ROWS_PER_PART: usize = 16;
@@ -141,21 +137,6 @@ fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool) -> Array2<f32> {
     y
 }
 
-/// `sum a[i] b[i]` in eight lanes, so that the compiler vectorises it.
-fn dot(a: &[f32], b: ndarray::ArrayView1<f32>) -> f32 {
-    let b = b.to_slice().expect("a key row is contiguous");
-    let mut acc = [0.0f32; 8];
-    let (ac, ar) = a.split_at(a.len() / 8 * 8);
-    let (bc, br) = b.split_at(ac.len());
-    for (x, y) in ac.chunks_exact(8).zip(bc.chunks_exact(8)) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    let tail: f32 = ar.iter().zip(br).map(|(x, y)| x * y).sum();
-    acc.iter().sum::<f32>() + tail
-}
-
 /// The rows of a part: for every new token its item and window position; item `i`'s rows
 /// are `first[i]..first[i + 1]`.
 struct Rows {
@@ -220,27 +201,9 @@ struct Entry {
     span: Range<usize>,
     /// The part's rows that read them.
     rows: Vec<usize>,
-    /// Whether it runs as a matrix product (decided by all the pass's readers, not the
-    /// part's: [`readers`]).
-    gemm: bool,
 }
 
-/// Rows of the whole pass (all parts) that read each segment computed before it, by segment.
-fn readers(tree: &Tree, items: &[Item]) -> Vec<usize> {
-    let mut r = vec![0; tree.segs.len()];
-    for it in items {
-        let n = tree.segs[it.seg].tokens.len() - it.start;
-        for a in tree.above(it.seg) {
-            r[a] += n;
-        }
-        if it.start > 0 {
-            r[it.seg] += n;
-        }
-    }
-    r
-}
-
-fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &[usize]) -> Plan {
+fn plan(tree: &Tree, items: &[Item], rows: &Rows) -> Plan {
     // entry of each segment read, `usize::MAX` for none yet
     let mut slot = vec![usize::MAX; tree.segs.len()];
     let mut shared: Vec<Entry> = Vec::new();
@@ -251,7 +214,6 @@ fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &[usize]) -> Plan {
                 src: Source::Tree { seg },
                 span,
                 rows: Vec::new(),
-                gemm: readers[seg] >= GEMM_MIN_ROWS,
             });
         }
         shared[slot[seg]].rows.extend(mine);
@@ -272,7 +234,6 @@ fn plan(tree: &Tree, items: &[Item], rows: &Rows, readers: &[usize]) -> Plan {
         own.push(Entry {
             src: Source::New { base: mine.start },
             span: from..from + mine.len(),
-            gemm: mine.len() >= GEMM_MIN_ROWS,
             rows: mine.collect(),
         });
     }
@@ -302,8 +263,34 @@ struct Attention<'a> {
 }
 
 impl Attention<'_> {
-    /// The keys (`value` false) or values of `src` at the window positions `span`, `[len, E]`.
-    fn block(&self, src: Source, span: &Range<usize>, value: bool) -> ArrayView2<'_, f32> {
+    fn run(&self, counts: &mut Counts) -> Array2<f32> {
+        if self.layer == 0 {
+            for en in &self.plan.entries {
+                if let Source::Tree { .. } = en.src {
+                    counts.positions_read += en.span.len() as u64;
+                }
+            }
+            counts.attended += self.rows.pos.iter().map(|&p| (p + 1) as u64).sum::<u64>();
+        }
+        #[cfg(target_arch = "x86_64")]
+        if attend::fma_available() {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { self.compute_fma() };
+        }
+        self.compute::<false>()
+    }
+
+    /// [`Self::compute`] with the AVX2 and FMA kernels (the same bits as the plain ones).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn compute_fma(&self) -> Array2<f32> {
+        self.compute::<true>()
+    }
+
+    /// The keys (`value` false) or values of an entry as a flat buffer from its first
+    /// position, and the stride between positions.
+    #[inline(always)]
+    fn raw(&self, src: Source, span: &Range<usize>, value: bool) -> (&[f32], usize) {
         let e = self.d.embd;
         match src {
             Source::Tree { seg } => {
@@ -313,72 +300,51 @@ impl Attention<'_> {
                 } else {
                     &sg.keys[self.layer]
                 };
-                let from = (span.start - sg.pos0) * e;
-                ArrayView2::from_shape((span.len(), e), &buf[from..from + span.len() * e])
-                    .expect("segment span")
+                (&buf[(span.start - sg.pos0) * e..], e)
             }
             Source::New { base } => {
+                let all = self.qkv.as_slice().expect("standard layout");
                 let off = if value { 2 * e } else { e };
-                self.qkv.slice(s![base..base + span.len(), off..off + e])
+                (&all[base * 3 * e + off..], 3 * e)
             }
         }
     }
 
-    fn run(&self, counts: &mut Counts) -> Array2<f32> {
+    /// Scores of every row against the positions of its chain up to its own (a shared
+    /// segment's keys read for all its rows in turn, while they are in cache), a softmax over
+    /// the allowed ones (causal, no value token), and the weighted values, all in plan order.
+    #[inline(always)]
+    fn compute<const FMA: bool>(&self) -> Array2<f32> {
         let (h_n, e) = (self.d.heads, self.d.embd);
         let hd = e / h_n;
         let n_rows = self.rows.pos.len();
         let scale = 1.0 / (hd as f32).sqrt();
         let stride = h_n * self.width;
-        if self.layer == 0 {
-            for en in &self.plan.entries {
-                if let Source::Tree { .. } = en.src {
-                    counts.positions_read += en.span.len() as u64;
-                }
-            }
-            counts.attended += self.rows.pos.iter().map(|&p| (p + 1) as u64).sum::<u64>();
-        }
-        // Scores: per entry and head, the rows' queries against the entry's keys in one
-        // product (a shared segment's keys are read once for all its rows). Positions a row
-        // may not attend to are written too and dropped by the softmax.
+        let qkv = self.qkv.as_slice().expect("standard layout");
+        // how many of an entry's positions row `n` may read (causal within its own item)
+        let reach = |n: usize, span: &Range<usize>| {
+            (self.rows.pos[n] + 1)
+                .saturating_sub(span.start)
+                .min(span.len())
+        };
         let mut probs = vec![0.0f32; n_rows * stride];
-        let (mut a_buf, mut c_buf) = (Vec::new(), Vec::new());
-        for Entry {
-            src,
-            span,
-            rows,
-            gemm,
-        } in &self.plan.entries
-        {
-            let (g, len) = (rows.len(), span.len());
-            let keys = self.block(*src, span, false);
+        for Entry { src, span, rows } in &self.plan.entries {
+            let (keys, ks) = self.raw(*src, span, false);
             for h in 0..h_n {
-                let k = keys.slice(s![.., h * hd..(h + 1) * hd]);
-                if !gemm {
-                    // a private segment: one row's dot products, no product set-up
-                    for &n in rows {
-                        let q = self.qkv.row(n);
-                        let q = &q.to_slice().expect("standard layout")[h * hd..][..hd];
-                        let out = &mut probs[n * stride + h * self.width + span.start..][..len];
-                        for (o, kr) in out.iter_mut().zip(k.outer_iter()) {
-                            *o = dot(q, kr) * scale;
-                        }
-                    }
-                    continue;
-                }
-                a_buf.clear();
                 for &n in rows {
-                    let q = self.qkv.row(n);
-                    a_buf
-                        .extend_from_slice(&q.to_slice().expect("standard layout")[h * hd..][..hd]);
-                }
-                c_buf.resize(g * len, 0.0);
-                let q = ArrayView2::from_shape((g, hd), &a_buf[..]).expect("queries");
-                let mut c = ArrayViewMut2::from_shape((g, len), &mut c_buf[..]).expect("scores");
-                general_mat_mul(scale, &q, &k.t(), 0.0, &mut c);
-                for (i, &n) in rows.iter().enumerate() {
-                    probs[n * stride + h * self.width + span.start..][..len]
-                        .copy_from_slice(&c_buf[i * len..(i + 1) * len]);
+                    let len = reach(n, span);
+                    let q = &qkv[n * 3 * e + h * hd..][..hd];
+                    let out = &mut probs[n * stride + h * self.width + span.start..][..len];
+                    let keys = &keys[h * hd..];
+                    if FMA {
+                        // SAFETY: FMA is only set where the CPU has AVX2 and FMA.
+                        #[cfg(target_arch = "x86_64")]
+                        unsafe {
+                            attend::fma::scores(q, keys, ks, scale, out)
+                        }
+                    } else {
+                        attend::scores(q, keys, ks, scale, out);
+                    }
                 }
             }
         }
@@ -400,55 +366,28 @@ impl Attention<'_> {
                 row.iter_mut().for_each(|v| *v *= inv);
             }
         }
-        // Values: per entry and head, the rows' probabilities times the entry's values, added
-        // to the rows' outputs in plan order.
-        let mut y = Array2::<f32>::zeros((n_rows, e));
-        for Entry {
-            src,
-            span,
-            rows,
-            gemm,
-        } in &self.plan.entries
-        {
-            let (g, len) = (rows.len(), span.len());
-            let values = self.block(*src, span, true);
+        let mut y = vec![0.0f32; n_rows * e];
+        for Entry { src, span, rows } in &self.plan.entries {
+            let (values, vs) = self.raw(*src, span, true);
             for h in 0..h_n {
-                let v = values.slice(s![.., h * hd..(h + 1) * hd]);
-                if !gemm {
-                    for &n in rows {
-                        let pr = &probs[n * stride + h * self.width + span.start..][..len];
-                        let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
-                        let mut out = y.row_mut(n);
-                        let dst = &mut out.as_slice_mut().expect("standard layout")[h * hd..][..hd];
-                        for (&w, vr) in pr[..keep].iter().zip(v.outer_iter()) {
-                            let vr = vr.to_slice().expect("a value row is contiguous");
-                            dst.iter_mut().zip(vr).for_each(|(o, x)| *o += w * x);
-                        }
-                    }
-                    continue;
-                }
-                a_buf.clear();
                 for &n in rows {
-                    let pr = &probs[n * stride + h * self.width + span.start..][..len];
-                    // causal: a row never reads its item's later positions
-                    let keep = (self.rows.pos[n] + 1).saturating_sub(span.start).min(len);
-                    a_buf.extend_from_slice(&pr[..keep]);
-                    a_buf.resize(a_buf.len() + len - keep, 0.0);
-                }
-                c_buf.resize(g * hd, 0.0);
-                let pr = ArrayView2::from_shape((g, len), &a_buf[..]).expect("probabilities");
-                let mut c = ArrayViewMut2::from_shape((g, hd), &mut c_buf[..]).expect("outputs");
-                general_mat_mul(1.0, &pr, &v, 0.0, &mut c);
-                for (i, &n) in rows.iter().enumerate() {
-                    let mut out = y.row_mut(n);
-                    let dst = &mut out.as_slice_mut().expect("standard layout")[h * hd..][..hd];
-                    dst.iter_mut()
-                        .zip(&c_buf[i * hd..(i + 1) * hd])
-                        .for_each(|(o, x)| *o += x);
+                    let len = reach(n, span);
+                    let p = &probs[n * stride + h * self.width + span.start..][..len];
+                    let out = &mut y[n * e + h * hd..][..hd];
+                    let values = &values[h * hd..];
+                    if FMA {
+                        // SAFETY: as for the scores.
+                        #[cfg(target_arch = "x86_64")]
+                        unsafe {
+                            attend::fma::accumulate(p, values, vs, out)
+                        }
+                    } else {
+                        attend::accumulate(p, values, vs, out);
+                    }
                 }
             }
         }
-        y
+        Array2::from_shape_vec((n_rows, e), y).expect("rows x embedding")
     }
 }
 
@@ -461,14 +400,14 @@ struct PartOut {
 }
 
 /// Every layer for the rows of `items`, reading the tree only.
-fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item], readers: &[usize]) -> PartOut {
+fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item]) -> PartOut {
     let rows = rows_of(tree, items);
     let mut counts = Counts {
         rows: rows.pos.len() as u64,
         ..Counts::default()
     };
     let width = rows.pos.iter().max().map_or(0, |p| p + 1);
-    let plan = plan(tree, items, &rows, readers);
+    let plan = plan(tree, items, &rows);
     let mask: Vec<bool> = (0..width)
         .map(|p| p % d.transition != d.transition - 1)
         .collect();
@@ -551,20 +490,19 @@ pub(crate) fn forward(
     counts: &mut Counts,
 ) -> Array2<f32> {
     let parts = split(tree, items, pool.map_or(1, |p| p.current_num_threads()));
-    let readers = readers(tree, items);
     let outs: Vec<PartOut> = match pool {
         Some(pool) if parts.len() > 1 => {
             let shared: &Tree = tree;
             pool.install(|| {
                 parts
                     .par_iter()
-                    .map(|r| run_part(w, d, shared, &items[r.clone()], &readers))
+                    .map(|r| run_part(w, d, shared, &items[r.clone()]))
                     .collect()
             })
         }
         _ => parts
             .iter()
-            .map(|r| run_part(w, d, tree, &items[r.clone()], &readers))
+            .map(|r| run_part(w, d, tree, &items[r.clone()]))
             .collect(),
     };
     let mut logits = Vec::with_capacity(outs.len());

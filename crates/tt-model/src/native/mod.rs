@@ -4,6 +4,7 @@
 //! below it ([`forward`]). Exact to TT's full-window forward pass up to the order of float
 //! sums, as the ONNX path is; single-threaded, so its numbers do not depend on a thread count.
 
+mod attend;
 mod forward;
 mod tree;
 mod weights;
