@@ -33,7 +33,7 @@ pub(crate) fn scores(q: &[f32], keys: &[f32], stride: usize, scale: f32, out: &m
                     acc[l] = qc[l].mul_add(kc[l], acc[l]);
                 }
             }
-            ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+            reduce(acc)
         } else {
             q.iter().zip(k).fold(0.0f32, |s, (&a, &b)| a.mul_add(b, s))
         } * scale;
@@ -51,6 +51,73 @@ pub(crate) fn accumulate(p: &[f32], values: &[f32], stride: usize, out: &mut [f3
             *o = w.mul_add(x, *o);
         }
     }
+}
+
+/// Below this `exp` is under `f32`'s smallest normal number and is taken as 0.
+const EXP_LO: f32 = -87.336_54;
+const LOG2E: f32 = std::f32::consts::LOG2_E;
+/// `ln 2` in two parts, so that `x - m ln 2` stays exact for the exponents here.
+const LN2_HI: f32 = -0.693_359_4;
+const LN2_LO: f32 = 2.121_944_4e-4;
+/// The Cephes polynomial for `exp` on `[-ln 2 / 2, ln 2 / 2]`, as Eigen evaluates it (its last
+/// coefficient, 0.50000001201, is 0.5 in `f32`).
+const EXP_P: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_2e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    1.666_666_5e-1,
+    0.5,
+];
+
+/// `exp(x)` for the softmax's `x <= 0`: `2^m exp(r)` with `m = floor(x log2 e + 1/2)` and
+/// Cephes' polynomial for `exp(r)` (Eigen's `pexp`), every step a fused multiply-add; 0 below
+/// [`EXP_LO`]. Within 2 ulp of libm's `expf` (tested below). [`fma`] has the same steps.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    if x.is_nan() || x < EXP_LO {
+        return 0.0;
+    }
+    let m = x.mul_add(LOG2E, 0.5).floor();
+    let r = m.mul_add(LN2_HI, x);
+    let r = m.mul_add(LN2_LO, r);
+    let (r2, r3) = (r * r, r * r * r);
+    let y = EXP_P[0].mul_add(r, EXP_P[1]);
+    let y1 = EXP_P[3].mul_add(r, EXP_P[4]);
+    let y2 = r + 1.0;
+    let y = y.mul_add(r, EXP_P[2]);
+    let y1 = y1.mul_add(r, EXP_P[5]);
+    let y = y.mul_add(r3, y1);
+    let y = y.mul_add(r2, y2);
+    y * f32::from_bits(((m as i32 + 127) as u32) << 23)
+}
+
+/// TT's masked softmax of one row of scores, in place: positions whose `mask` is 0 get
+/// probability 0 and take no part. The sum runs in eight lanes (position `j` in lane `j % 8`),
+/// reduced as in [`scores`].
+#[inline(always)]
+pub(crate) fn softmax(row: &mut [f32], mask: &[f32]) {
+    let max = row.iter().zip(mask).fold(
+        f32::NEG_INFINITY,
+        |a, (&x, &m)| if m != 0.0 { a.max(x) } else { a },
+    );
+    let mut acc = [0.0f32; LANES];
+    for (j, (x, &m)) in row.iter_mut().zip(mask).enumerate() {
+        *x = if m != 0.0 {
+            exp_nonpositive(*x - max)
+        } else {
+            0.0
+        };
+        acc[j % LANES] += *x;
+    }
+    let inv = 1.0 / reduce(acc);
+    row.iter_mut().for_each(|v| *v *= inv);
+}
+
+/// `((l0 + l1) + (l2 + l3)) + ((l4 + l5) + (l6 + l7))`.
+#[inline(always)]
+fn reduce(l: [f32; LANES]) -> f32 {
+    ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
 }
 
 /// Whether the CPU has AVX2 and FMA, for [`fma`]'s kernels.
@@ -126,6 +193,88 @@ pub(crate) mod fma {
             let s = _mm_add_ss(_mm256_castps256_ps128(u), _mm256_extractf128_ps(u, 1));
             out[j] = _mm_cvtss_f32(s) * scale;
             j += 1;
+        }
+    }
+
+    /// [`super::exp_nonpositive`] on eight lanes, step for step.
+    #[inline(always)]
+    unsafe fn exp_nonpositive(x: __m256) -> __m256 {
+        use super::{EXP_LO, EXP_P, LN2_HI, LN2_LO, LOG2E};
+        let lo = _mm256_set1_ps(EXP_LO);
+        let keep = _mm256_cmp_ps::<_CMP_GE_OQ>(x, lo);
+        let x = _mm256_max_ps(x, lo);
+        let p = |i: usize| _mm256_set1_ps(EXP_P[i]);
+        let m = _mm256_floor_ps(_mm256_fmadd_ps(
+            x,
+            _mm256_set1_ps(LOG2E),
+            _mm256_set1_ps(0.5),
+        ));
+        let r = _mm256_fmadd_ps(m, _mm256_set1_ps(LN2_HI), x);
+        let r = _mm256_fmadd_ps(m, _mm256_set1_ps(LN2_LO), r);
+        let r2 = _mm256_mul_ps(r, r);
+        let r3 = _mm256_mul_ps(r2, r);
+        let y = _mm256_fmadd_ps(p(0), r, p(1));
+        let y1 = _mm256_fmadd_ps(p(3), r, p(4));
+        let y2 = _mm256_add_ps(r, _mm256_set1_ps(1.0));
+        let y = _mm256_fmadd_ps(y, r, p(2));
+        let y1 = _mm256_fmadd_ps(y1, r, p(5));
+        let y = _mm256_fmadd_ps(y, r3, y1);
+        let y = _mm256_fmadd_ps(y, r2, y2);
+        let e = _mm256_add_epi32(_mm256_cvtps_epi32(m), _mm256_set1_epi32(127));
+        let two_m = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e));
+        _mm256_and_ps(_mm256_mul_ps(y, two_m), keep)
+    }
+
+    /// [`super::softmax`].
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be available.
+    #[inline(always)]
+    pub(crate) unsafe fn softmax(row: &mut [f32], mask: &[f32]) {
+        let n = row.len();
+        assert!(mask.len() >= n, "a mask entry per position");
+        let full = n / LANES * LANES;
+        let (x, k) = (row.as_mut_ptr(), mask.as_ptr());
+        let zero = _mm256_setzero_ps();
+        let mut mx = _mm256_set1_ps(f32::NEG_INFINITY);
+        for j in (0..full).step_by(LANES) {
+            let allowed = _mm256_cmp_ps::<_CMP_NEQ_OQ>(_mm256_loadu_ps(k.add(j)), zero);
+            let v = _mm256_blendv_ps(mx, _mm256_loadu_ps(x.add(j)), allowed);
+            mx = _mm256_max_ps(mx, v);
+        }
+        let mut lanes = [0.0f32; LANES];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), mx);
+        let mut max = lanes.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v));
+        for j in full..n {
+            if mask[j] != 0.0 {
+                max = max.max(row[j]);
+            }
+        }
+        let mv = _mm256_set1_ps(max);
+        let mut acc = zero;
+        for j in (0..full).step_by(LANES) {
+            let allowed = _mm256_cmp_ps::<_CMP_NEQ_OQ>(_mm256_loadu_ps(k.add(j)), zero);
+            let e = exp_nonpositive(_mm256_sub_ps(_mm256_loadu_ps(x.add(j)), mv));
+            let e = _mm256_and_ps(e, allowed);
+            _mm256_storeu_ps(x.add(j), e);
+            acc = _mm256_add_ps(acc, e);
+        }
+        _mm256_storeu_ps(lanes.as_mut_ptr(), acc);
+        for j in full..n {
+            row[j] = if mask[j] != 0.0 {
+                super::exp_nonpositive(row[j] - max)
+            } else {
+                0.0
+            };
+            lanes[j % LANES] += row[j];
+        }
+        let inv = _mm256_set1_ps(1.0 / super::reduce(lanes));
+        for j in (0..full).step_by(LANES) {
+            _mm256_storeu_ps(x.add(j), _mm256_mul_ps(_mm256_loadu_ps(x.add(j)), inv));
+        }
+        let inv = 1.0 / super::reduce(lanes);
+        for v in &mut row[full..] {
+            *v *= inv;
         }
     }
 
@@ -239,6 +388,22 @@ mod tests {
         unsafe { fma::accumulate(p, values, stride, out) }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn fma_softmax(row: &mut [f32], mask: &[f32]) {
+        // SAFETY: the caller checked the features.
+        unsafe { fma::softmax(row, mask) }
+    }
+
+    fn wide_softmax(row: &mut [f32], mask: &[f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if fma_available() {
+            // SAFETY: checked just above.
+            return unsafe { fma_softmax(row, mask) };
+        }
+        softmax(row, mask)
+    }
+
     fn wide_scores(q: &[f32], keys: &[f32], stride: usize, scale: f32, out: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         if fma_available() {
@@ -255,6 +420,47 @@ mod tests {
             return unsafe { fma_accumulate(p, values, stride, out) };
         }
         accumulate(p, values, stride, out)
+    }
+
+    #[test]
+    fn exp_is_within_two_ulp_of_libm() {
+        // Reference: libm's expf (a port of FreeBSD's msun) on every 997th f32 in [-87.3, 0).
+        let mut worst = 0u32;
+        let mut x = -f32::from_bits(1);
+        while x > EXP_LO {
+            let (got, want) = (exp_nonpositive(x), libm::expf(x));
+            worst = worst.max(got.to_bits().abs_diff(want.to_bits()));
+            x = f32::from_bits(x.to_bits() + 997);
+        }
+        println!("exp: {worst} ulp at most");
+        assert!(worst <= 2, "{worst} ulp");
+        assert_eq!(exp_nonpositive(-100.0), 0.0);
+        assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn softmax_matches_an_f64_softmax() {
+        // Reference: the masked softmax in f64 with std's exp.
+        let x = random(45, 9);
+        let mask: Vec<f32> = (0..45)
+            .map(|j| if j % 6 == 5 { 0.0 } else { 1.0 })
+            .collect();
+        let mut got: Vec<f32> = x.iter().map(|v| v * 9.0).collect();
+        softmax(&mut got, &mask);
+        let max = got.len();
+        let e: Vec<f64> = (0..max)
+            .map(|j| {
+                if mask[j] != 0.0 {
+                    (x[j] as f64 * 9.0).exp()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let sum: f64 = e.iter().sum();
+        for j in 0..max {
+            assert!((got[j] as f64 - e[j] / sum).abs() < 1e-6, "position {j}");
+        }
     }
 
     #[test]
@@ -285,6 +491,14 @@ mod tests {
             accumulate(&p, &keys, stride, &mut plain);
             wide_accumulate(&p, &keys, stride, &mut wide);
             assert_eq!(bits(&plain), bits(&wide), "sums, head {hd}, {len} values");
+            let mask: Vec<f32> = (0..len)
+                .map(|j| if j % 4 == 3 { 0.0 } else { 1.0 })
+                .collect();
+            let mut plain: Vec<f32> = random(len, 10).iter().map(|v| v * 30.0).collect();
+            let mut wide = plain.clone();
+            softmax(&mut plain, &mask);
+            wide_softmax(&mut wide, &mask);
+            assert_eq!(bits(&plain), bits(&wide), "softmax of {len}");
         }
     }
 }

@@ -258,8 +258,9 @@ struct Attention<'a> {
     qkv: &'a Array2<f32>,
     /// Width of a row's score buffer per head (largest position + 1).
     width: usize,
-    /// Whether a row may attend to each window position `0..width` (not a value token).
-    mask: &'a [bool],
+    /// Whether a row may attend to each window position `0..width` (1) or not (0: a value
+    /// token).
+    mask: &'a [f32],
 }
 
 impl Attention<'_> {
@@ -351,19 +352,15 @@ impl Attention<'_> {
         for (n, &pn) in self.rows.pos.iter().enumerate() {
             for h in 0..h_n {
                 let row = &mut probs[n * stride + h * self.width..][..=pn];
-                let mask = &self.mask[..=pn];
-                let max = row
-                    .iter()
-                    .zip(mask)
-                    .filter(|(_, &m)| m)
-                    .fold(f32::NEG_INFINITY, |a, (&v, _)| a.max(v));
-                let mut sum = 0.0f32;
-                for (v, &m) in row.iter_mut().zip(mask) {
-                    *v = if m { (*v - max).exp() } else { 0.0 };
-                    sum += *v;
+                if FMA {
+                    // SAFETY: as for the scores.
+                    #[cfg(target_arch = "x86_64")]
+                    unsafe {
+                        attend::fma::softmax(row, self.mask)
+                    }
+                } else {
+                    attend::softmax(row, self.mask);
                 }
-                let inv = 1.0 / sum;
-                row.iter_mut().for_each(|v| *v *= inv);
             }
         }
         let mut y = vec![0.0f32; n_rows * e];
@@ -408,8 +405,8 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item]) -> PartOut {
     };
     let width = rows.pos.iter().max().map_or(0, |p| p + 1);
     let plan = plan(tree, items, &rows);
-    let mask: Vec<bool> = (0..width)
-        .map(|p| p % d.transition != d.transition - 1)
+    let mask: Vec<f32> = (0..width)
+        .map(|p| f32::from(u8::from(p % d.transition != d.transition - 1)))
         .collect();
     let mut x = embed(w, d, tree, items, &rows);
     let mut kept = Vec::with_capacity(w.blocks.len());
