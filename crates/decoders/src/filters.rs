@@ -167,21 +167,13 @@ fn sort_probabilities(p: &mut [f64]) {
     p.sort_unstable_by_key(|x| x.to_bits());
 }
 
-/// Below this, `exp` underflows to exactly zero (libm's `exp` is 0 from -745.1332 down, and at
-/// `-inf`): the sampler skips the call there, which changes no bit and spares libm's slow path
-/// for [`CDF_FILL`]'s -1000.
-const EXP_IS_ZERO_BELOW: f64 = -746.0;
-
 /// Writes `softmax(logits)` into `out[..n]` (clearing it first).
 pub(crate) fn softmax_into(logits: &[f64], out: &mut Vec<f64>) {
     out.clear();
     let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let mut sum = 0.0;
-    for x in logits {
-        let e = (x - max).exp();
-        sum += e;
-        out.push(e);
-    }
+    out.extend(logits.iter().map(|x| x - max));
+    crate::exp::exp_in_place(out);
+    let sum: f64 = out.iter().sum();
     for p in out.iter_mut() {
         *p /= sum;
     }
@@ -277,9 +269,9 @@ impl TokenSampler {
         let mut sum = 0.0;
         let mut survivors = 0;
         let mut last = 0;
-        for (i, x) in self.row.iter_mut().enumerate() {
-            let d = *x - max;
-            *x = if d < EXP_IS_ZERO_BELOW { 0.0 } else { d.exp() };
+        self.row.iter_mut().for_each(|x| *x -= max);
+        crate::exp::exp_in_place(&mut self.row);
+        for (i, x) in self.row.iter().enumerate() {
             if *x > 0.0 {
                 survivors += 1;
                 last = i;
@@ -336,18 +328,6 @@ mod tests {
         let mut l = logits.to_vec();
         f.apply(&mut l, &mut Vec::new());
         l
-    }
-
-    #[test]
-    fn exp_is_exactly_zero_where_the_sampler_skips_it() {
-        // Against libm's `exp` itself, over a sweep of the skipped range down to -2000 and at
-        // -inf: every result there is the bit pattern of +0.
-        let mut d = EXP_IS_ZERO_BELOW;
-        while d > -2000.0 {
-            assert_eq!(d.exp().to_bits(), 0, "exp({d})");
-            d -= 0.013;
-        }
-        assert_eq!(f64::NEG_INFINITY.exp().to_bits(), 0);
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod decoder;
 pub mod diagnostics;
 pub mod diverse_beam;
 mod error;
+mod exp;
 pub mod filter_params;
 pub mod filters;
 pub mod moments;

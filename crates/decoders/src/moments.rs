@@ -79,10 +79,11 @@ pub fn moments(logits: &[f32], centres: &[f64], temperature: f64) -> Moments {
         .iter()
         .map(|x| f64::from(*x) * inv)
         .fold(f64::NEG_INFINITY, f64::max);
+    let mut e: Vec<f64> = logits.iter().map(|x| f64::from(*x) * inv - max).collect();
+    crate::exp::exp_in_place(&mut e);
     let mut z = 0.0;
     let mut s1 = 0.0;
-    for (i, x) in logits.iter().enumerate() {
-        let e = (f64::from(*x) * inv - max).exp();
+    for (i, e) in e.iter().enumerate() {
         z += e;
         if let Some(c) = centres.get(i) {
             s1 += e * c;
@@ -90,8 +91,7 @@ pub fn moments(logits: &[f32], centres: &[f64], temperature: f64) -> Moments {
     }
     let mean = s1 / z;
     let mut s2 = 0.0;
-    for (x, c) in logits.iter().zip(centres) {
-        let e = (f64::from(*x) * inv - max).exp();
+    for (e, c) in e.iter().zip(centres) {
         s2 += e * (c - mean) * (c - mean);
     }
     Moments {

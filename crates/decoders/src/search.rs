@@ -49,6 +49,8 @@ impl Timed<'_> {
 struct Sampled {
     tokens: Vec<Token>,
     log_probs: Vec<f64>,
+    /// A row's exponentials, reused.
+    scratch: Vec<f64>,
 }
 
 /// Samples one token per row of `logits` through `chain` into `out`, with the token's
@@ -73,15 +75,19 @@ fn sample_rows(
             .sample(l, chain, Some(stop), rng)
             .ok_or(DecodeError::EmptyDistribution { step, phase, row })?;
         out.tokens.push(token as Token);
-        out.log_probs.push(raw_log_prob(l, token));
+        out.log_probs.push(raw_log_prob(l, token, &mut out.scratch));
     }
     Ok(())
 }
 
-/// `log softmax(row)[token]` over the whole row (stop column included), in `f64`.
-pub(crate) fn raw_log_prob(row: &[f32], token: usize) -> f64 {
+/// `log softmax(row)[token]` over the whole row (stop column included), in `f64`; `scratch`
+/// holds the exponentials.
+pub(crate) fn raw_log_prob(row: &[f32], token: usize, scratch: &mut Vec<f64>) -> f64 {
     let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
-    let sum: f64 = row.iter().map(|x| (f64::from(*x) - max).exp()).sum();
+    scratch.clear();
+    scratch.extend(row.iter().map(|x| f64::from(*x) - max));
+    crate::exp::exp_in_place(scratch);
+    let sum: f64 = scratch.iter().sum();
     f64::from(row[token]) - max - sum.ln()
 }
 
@@ -549,7 +555,8 @@ mod tests {
     fn raw_log_probs_are_a_log_softmax() {
         // Compared against the closed form: logits (0, ln 3) give softmax (1/4, 3/4).
         let row = [0.0f32, 3.0f32.ln()];
-        assert!((raw_log_prob(&row, 0) - 0.25f64.ln()).abs() < 1e-6);
-        assert!((raw_log_prob(&row, 1) - 0.75f64.ln()).abs() < 1e-6);
+        let s = &mut Vec::new();
+        assert!((raw_log_prob(&row, 0, s) - 0.25f64.ln()).abs() < 1e-6);
+        assert!((raw_log_prob(&row, 1, s) - 0.75f64.ln()).abs() < 1e-6);
     }
 }
