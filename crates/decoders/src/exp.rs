@@ -131,6 +131,13 @@ mod tests {
             worst = worst.max(got.to_bits().abs_diff(want.to_bits()));
         }
         assert!(worst <= 2, "{worst} ulp");
+        // below -746 the function returns 0 without calling libm, whose exp is 0 there too
+        let mut x = ZERO_BELOW;
+        while x > -2000.0 {
+            assert_eq!(x.exp().to_bits(), 0, "libm's exp({x})");
+            assert_eq!(exp(x).to_bits(), 0, "exp({x})");
+            x -= 0.013;
+        }
         assert_eq!(exp(-1000.0), 0.0);
         assert_eq!(exp(f64::NEG_INFINITY), 0.0);
         assert_eq!(exp(0.0), 1.0);
