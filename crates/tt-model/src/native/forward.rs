@@ -13,10 +13,10 @@
 //! not depend on the number of threads.
 
 use super::attend;
+use super::gemm;
 use super::tree::Tree;
 use super::weights::{Linear, Norm, Weights};
 use crate::Token;
-use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 use std::ops::Range;
@@ -114,27 +114,23 @@ fn erf(x: f32) -> f32 {
     x * p / q
 }
 
-/// `x W^T + b`, optionally followed by TT's exact GELU.
-///
-/// The output starts as the bias and the product is added to it (`C = A B + 1 * C`), which
-/// spares zeroing the output and a separate pass for the bias. Where the product's inner
-/// dimension fits one of `matrixmultiply`'s blocks (256 for `f32`: every layer of a 64-wide
-/// model) each entry is the rounded product plus the bias, rounded: the bits of adding the bias
-/// afterwards. Past it, the bias joins the first block's partial sum, another rounding order.
+/// `x W^T + b` ([`gemm::affine`]: packed weights, one fused chain per output and then the
+/// bias), optionally followed by TT's exact GELU.
 fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool) -> Array2<f32> {
-    let out = l.weight_t.ncols();
-    let mut init = Vec::with_capacity(x.nrows() * out);
-    for _ in 0..x.nrows() {
-        init.extend_from_slice(&l.bias);
-    }
-    let mut y = Array2::from_shape_vec((x.nrows(), out), init).expect("rows x outputs");
-    general_mat_mul(1.0, &x, &l.weight_t, 1.0, &mut y);
-    let data = y.as_slice_mut().expect("standard layout");
+    let (rows, out) = (x.nrows(), l.panels.outputs);
+    let mut y = vec![0.0f32; rows * out];
+    gemm::affine(
+        x.as_slice().expect("standard layout"),
+        rows,
+        &l.panels,
+        &l.bias,
+        &mut y,
+    );
     if gelu {
-        data.iter_mut()
+        y.iter_mut()
             .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
     }
-    y
+    Array2::from_shape_vec((rows, out), y).expect("rows x outputs")
 }
 
 /// The rows of a part: for every new token its item and window position; item `i`'s rows

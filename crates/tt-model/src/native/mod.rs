@@ -6,6 +6,7 @@
 
 mod attend;
 mod forward;
+mod gemm;
 mod tree;
 mod weights;
 

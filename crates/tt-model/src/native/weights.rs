@@ -1,6 +1,7 @@
 //! The weights of a format 4 model, read from its safetensors file by TT's state_dict names and
 //! checked against `model.json`'s sizes.
 
+use super::gemm::Panels;
 use crate::metadata::{load_err, ModelMetadata};
 use crate::ModelError;
 use ndarray::Array2;
@@ -30,12 +31,19 @@ pub(crate) struct Norm {
 pub(crate) struct Linear {
     pub weight_t: Array2<f32>,
     pub bias: Vec<f32>,
+    /// `weight_t` packed for [`super::gemm::affine`].
+    pub panels: Panels,
 }
 
 impl Linear {
     fn of(weight: Array2<f32>, bias: Vec<f32>) -> Self {
+        Self::of_transposed(weight.t().as_standard_layout().into_owned(), bias)
+    }
+
+    fn of_transposed(weight_t: Array2<f32>, bias: Vec<f32>) -> Self {
         Self {
-            weight_t: weight.t().as_standard_layout().into_owned(),
+            panels: Panels::pack(&weight_t),
+            weight_t,
             bias,
         }
     }
@@ -116,7 +124,7 @@ impl Reader<'_> {
         Ok(Block {
             ln1: self.norm(&format!("{p}.ln1"), e)?,
             ln2: self.norm(&format!("{p}.ln2"), e)?,
-            qkv: Linear { weight_t, bias },
+            qkv: Linear::of_transposed(weight_t, bias),
             proj: self.linear(&format!("{p}.attn.proj"), e, e)?,
             fc: self.linear(&format!("{p}.mlp.0"), 4 * e, e)?,
             out: self.linear(&format!("{p}.mlp.2"), e, 4 * e)?,
