@@ -123,6 +123,9 @@ impl EpisodeRunner for TaskRunner<'_> {
                 // Every row is computed the same way at any count (tests/native_parity.rs).
                 v.insert("native_threads".into(), self.threads.to_string());
                 v.insert("refill".into(), "prefix-tree (native)".into());
+                // The same bits either way (tests/native_parity.rs); which one ran is recorded.
+                let kernels = tt_model::native_kernels(&tt_model::NativeOptions::default());
+                v.insert("native_kernels".into(), kernels.into());
             }
         }
         v

@@ -23,6 +23,6 @@ pub use metadata::{
     GraphFile, Graphs, ModelMetadata, Temperatures, FORMAT_VERSION, OLDEST_FORMAT_VERSION,
 };
 pub use model::{Logits, ModelError, ModelTimings, SequenceModel, Token};
-pub use native::{NativeModel, NativeOptions};
+pub use native::{native_kernels, NativeModel, NativeOptions};
 pub use onnx::{runtime_version, OnnxModel, OnnxOptions, RefillStrategy, UncachedModel};
 pub use softmax::{log_softmax, softmax, softmax_into};

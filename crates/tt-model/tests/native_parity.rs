@@ -97,11 +97,18 @@ fn a_model_without_weights_is_refused_with_the_reason() {
 
 /// Every step's logits of a 48-row search (crops, reorders with duplicates) at `threads`.
 fn logits_at(threads: usize, seed: u64) -> Vec<Vec<f32>> {
-    let options = NativeOptions {
-        threads,
-        deduplicate: false,
-        ..NativeOptions::default()
-    };
+    logits_with(
+        NativeOptions {
+            threads,
+            deduplicate: false,
+            ..NativeOptions::default()
+        },
+        seed,
+    )
+}
+
+/// [`logits_at`] with any options.
+fn logits_with(options: NativeOptions, seed: u64) -> Vec<Vec<f32>> {
     let mut model = NativeModel::load(small_model(), options).expect("load");
     let mut rng = Rng(seed);
     let prefix = random_window(&mut rng, 2 * D + 3);
@@ -127,6 +134,34 @@ fn logits_at(threads: usize, seed: u64) -> Vec<Vec<f32>> {
         );
     }
     out
+}
+
+/// The first logit at which two searches' logits differ in bits: (step, index, a, b).
+fn first_difference(a: &[Vec<f32>], b: &[Vec<f32>]) -> Option<(usize, usize, f32, f32)> {
+    a.iter().zip(b).enumerate().find_map(|(step, (x, y))| {
+        x.iter()
+            .zip(y)
+            .position(|(p, q)| p.to_bits() != q.to_bits())
+            .map(|i| (step, i, x[i], y[i]))
+    })
+}
+
+#[test]
+fn native_logits_do_not_depend_on_the_cpu() {
+    // Reference: the same search with the kernels' plain code (what runs on a CPU without
+    // AVX2 and FMA: the software mul_add in the same order). Bit for bit, so that a run's
+    // records do not depend on which CPU made them; the first differing value is named.
+    let options = |plain_kernels| NativeOptions {
+        threads: 1,
+        deduplicate: false,
+        plain_kernels,
+        ..NativeOptions::default()
+    };
+    let wide = logits_with(options(false), 6);
+    let plain = logits_with(options(true), 6);
+    if let Some((step, i, a, b)) = first_difference(&wide, &plain) {
+        panic!("step {step}, logit {i} is {b} with the plain kernels against {a}");
+    }
 }
 
 #[test]

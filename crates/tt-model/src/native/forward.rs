@@ -28,6 +28,9 @@ pub(crate) struct Dims {
     pub transition: usize,
     pub heads: usize,
     pub embd: usize,
+    /// Whether the kernels run as AVX2/FMA instructions (the CPU has them and the options
+    /// allow them) or as their plain code: the same bits either way.
+    pub fma: bool,
 }
 
 /// New tokens of one segment: its tokens `start..` have no keys and values yet.
@@ -116,16 +119,11 @@ fn erf(x: f32) -> f32 {
 
 /// `x W^T + b` ([`gemm::affine`]: packed weights, one fused chain per output and then the
 /// bias), optionally followed by TT's exact GELU.
-fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool) -> Array2<f32> {
+fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool, fma: bool) -> Array2<f32> {
     let (rows, out) = (x.nrows(), l.panels.outputs);
     let mut y = vec![0.0f32; rows * out];
-    gemm::affine(
-        x.as_slice().expect("standard layout"),
-        rows,
-        &l.panels,
-        &l.bias,
-        &mut y,
-    );
+    let x = x.as_slice().expect("standard layout");
+    gemm::affine(x, rows, &l.panels, &l.bias, &mut y, fma);
     if gelu {
         y.iter_mut()
             .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
@@ -270,8 +268,8 @@ impl Attention<'_> {
             counts.attended += self.rows.pos.iter().map(|&p| (p + 1) as u64).sum::<u64>();
         }
         #[cfg(target_arch = "x86_64")]
-        if attend::fma_available() {
-            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        if self.d.fma {
+            // SAFETY: `fma` is only set where the CPU has AVX2 and FMA.
             return unsafe { self.compute_fma() };
         }
         self.compute::<false>()
@@ -407,7 +405,7 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item]) -> PartOut {
     let mut x = embed(w, d, tree, items, &rows);
     let mut kept = Vec::with_capacity(w.blocks.len());
     for (layer, b) in w.blocks.iter().enumerate() {
-        let qkv = linear(layer_norm(&x, &b.ln1).view(), &b.qkv, false);
+        let qkv = linear(layer_norm(&x, &b.ln1).view(), &b.qkv, false, d.fma);
         let att = Attention {
             d,
             tree,
@@ -420,9 +418,9 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item]) -> PartOut {
         };
         let y = att.run(&mut counts);
         kept.push(qkv);
-        x += &linear(y.view(), &b.proj, false);
-        let m = linear(layer_norm(&x, &b.ln2).view(), &b.fc, true);
-        x += &linear(m.view(), &b.out, false);
+        x += &linear(y.view(), &b.proj, false, d.fma);
+        let m = linear(layer_norm(&x, &b.ln2).view(), &b.fc, true, d.fma);
+        x += &linear(m.view(), &b.out, false, d.fma);
     }
     let wanted: Vec<usize> = items
         .iter()
@@ -440,7 +438,12 @@ fn run_part(w: &Weights, d: Dims, tree: &Tree, items: &[Item]) -> PartOut {
         if at.is_empty() {
             continue;
         }
-        let part = hf.select(ndarray::Axis(0), &at).dot(&w.head_t[k]);
+        let part = linear(
+            hf.select(ndarray::Axis(0), &at).view(),
+            &w.head[k],
+            false,
+            d.fma,
+        );
         for (r, &i) in at.iter().enumerate() {
             logits.row_mut(i).assign(&part.row(r));
         }

@@ -49,13 +49,13 @@ impl Panels {
 }
 
 /// `y = x W^T + b` for the `rows` rows of `x` (row-major `[rows, in]`), into `y`
-/// (`[rows, out]`, overwritten).
-pub(crate) fn affine(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32]) {
+/// (`[rows, out]`, overwritten); `fma` for the AVX2/FMA kernel where the CPU has them.
+pub(crate) fn affine(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32], fma: bool) {
     assert_eq!(x.len(), rows * w.inner, "x is [rows, in]");
     assert_eq!(y.len(), rows * w.outputs, "y is [rows, out]");
     assert_eq!(bias.len(), w.outputs, "a bias per output");
     #[cfg(target_arch = "x86_64")]
-    if crate::native::attend::fma_available() {
+    if fma && crate::native::attend::fma_available() {
         // SAFETY: the CPU has AVX2 and FMA, checked just above.
         return unsafe { wide::affine(x, rows, w, bias, y) };
     }
@@ -188,7 +188,7 @@ mod tests {
             let bias = random(outputs, 3);
             let panels = Panels::pack(&wt);
             let mut y = vec![0.0f32; rows * outputs];
-            affine(&x, rows, &panels, &bias, &mut y);
+            affine(&x, rows, &panels, &bias, &mut y, true);
             let mut y_plain = vec![0.0f32; rows * outputs];
             plain(&x, rows, &panels, &bias, &mut y_plain);
             for r in 0..rows {

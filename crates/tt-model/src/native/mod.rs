@@ -37,6 +37,10 @@ pub struct NativeOptions {
     pub deduplicate: bool,
     /// Check the files against the SHA-256 sums recorded in `model.json`.
     pub verify_checksums: bool,
+    /// Run the kernels' plain code even where the CPU has AVX2 and FMA: the same bits, several
+    /// times slower. For checking that a result does not depend on the CPU
+    /// (`tests/native_parity.rs` compares the two bit for bit).
+    pub plain_kernels: bool,
 }
 
 impl Default for NativeOptions {
@@ -45,6 +49,7 @@ impl Default for NativeOptions {
             threads: 2,
             deduplicate: true,
             verify_checksums: true,
+            plain_kernels: false,
         }
     }
 }
@@ -159,6 +164,7 @@ impl NativeModel {
             transition: self.meta.transition_dim,
             heads: self.meta.n_head,
             embd: self.meta.n_embd,
+            fma: !self.options.plain_kernels && cpu_has_fma(),
         }
     }
 
@@ -293,6 +299,28 @@ impl NativeModel {
     fn finish(&mut self, called: Instant, runtime_before: std::time::Duration) {
         let in_runtime = self.timings.runtime - runtime_before;
         self.timings.host += called.elapsed().saturating_sub(in_runtime);
+    }
+}
+
+/// Which code of the kernels a [`NativeModel`] runs on this CPU with `options`: `"avx2+fma"` or
+/// `"plain"`. Both give the same bits; provenance records it.
+pub fn native_kernels(options: &NativeOptions) -> &'static str {
+    if !options.plain_kernels && cpu_has_fma() {
+        "avx2+fma"
+    } else {
+        "plain"
+    }
+}
+
+/// Whether the CPU runs the kernels' AVX2/FMA instructions.
+fn cpu_has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        attend::fma_available()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 

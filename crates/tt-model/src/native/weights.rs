@@ -57,8 +57,9 @@ pub(crate) struct Weights {
     pub pos_emb: Array2<f32>,
     pub blocks: Vec<Block>,
     pub ln_f: Norm,
-    /// One `[E, V + 1]` matrix per position in a transition (TT's `[V + 1, E]`, transposed).
-    pub head_t: Vec<Array2<f32>>,
+    /// One `[E, V + 1]` map per position in a transition (TT's `[V + 1, E]`, transposed; TT's
+    /// head has no bias, so a bias of zeros).
+    pub head: Vec<Linear>,
 }
 
 struct Reader<'a> {
@@ -148,11 +149,11 @@ impl Weights {
                 .map(|i| r.block(i, e))
                 .collect::<Result<_, _>>()?,
             ln_f: r.norm("ln_f", e)?,
-            head_t: head
+            head: head
                 .chunks_exact(v1 * e)
                 .map(|m| {
                     let m = Array2::from_shape_vec((v1, e), m.to_vec()).expect("checked shape");
-                    m.t().as_standard_layout().into_owned()
+                    Linear::of(m, vec![0.0; v1])
                 })
                 .collect(),
         })
