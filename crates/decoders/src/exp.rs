@@ -32,8 +32,9 @@ const INV_FACT: [f64; 12] = [
     0.5,
 ];
 
-/// `exp(x)` for `x <= 0`.
-#[inline]
+/// `exp(x)` for `x <= 0`. (Always inlined, so that inside the AVX2/FMA loop its `mul_add`s are
+/// instructions rather than the software routine.)
+#[inline(always)]
 pub(crate) fn exp(x: f64) -> f64 {
     if x < NORMAL_LO {
         return if x < ZERO_BELOW { 0.0 } else { x.exp() };

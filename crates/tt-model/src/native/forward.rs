@@ -240,6 +240,11 @@ fn plan(tree: &Tree, items: &[Item], rows: &Rows) -> Plan {
     Plan { entries: shared }
 }
 
+thread_local! {
+    /// A thread's attention probabilities, `[rows, heads, width]` of the largest part so far.
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// One part's attention for one layer: scores of every row against every position of its
 /// chain, a softmax over the allowed ones (causal, no value token), and the weighted values.
 struct Attention<'a> {
@@ -310,6 +315,23 @@ impl Attention<'_> {
     /// the allowed ones (causal, no value token), and the weighted values, all in plan order.
     #[inline(always)]
     fn compute<const FMA: bool>(&self) -> Array2<f32> {
+        let n_rows = self.rows.pos.len();
+        let stride = self.d.heads * self.width;
+        // Every position a row's softmax reads is written by its chain's scores first (the
+        // chain covers 0..=pn), so the buffer is reused from pass to pass without clearing.
+        // (Taken out and put back rather than used in a closure, which would not be compiled
+        // with the caller's AVX2 and FMA.)
+        let mut probs = SCRATCH.with_borrow_mut(std::mem::take);
+        if probs.len() < n_rows * stride {
+            probs.resize(n_rows * stride, 0.0);
+        }
+        let y = self.compute_with::<FMA>(&mut probs);
+        SCRATCH.with_borrow_mut(|s| *s = probs);
+        y
+    }
+
+    #[inline(always)]
+    fn compute_with<const FMA: bool>(&self, probs: &mut [f32]) -> Array2<f32> {
         let (h_n, e) = (self.d.heads, self.d.embd);
         let hd = e / h_n;
         let n_rows = self.rows.pos.len();
@@ -322,7 +344,6 @@ impl Attention<'_> {
                 .saturating_sub(span.start)
                 .min(span.len())
         };
-        let mut probs = vec![0.0f32; n_rows * stride];
         for Entry { src, span, rows } in &self.plan.entries {
             let (keys, ks) = self.raw(*src, span, false);
             for h in 0..h_n {
