@@ -18,7 +18,6 @@ use super::tree::Tree;
 use super::weights::{Linear, Norm, Weights};
 use crate::Token;
 use ndarray::{Array2, ArrayView2};
-use rayon::prelude::*;
 use std::ops::Range;
 
 /// The sizes the pass needs.
@@ -506,16 +505,24 @@ pub(crate) fn forward(
     items: &[Item],
     counts: &mut Counts,
 ) -> Array2<f32> {
-    let parts = split(tree, items, pool.map_or(1, |p| p.current_num_threads()));
+    let parts = split(tree, items, pool.map_or(1, |p| p.current_num_threads() + 1));
     let outs: Vec<PartOut> = match pool {
         Some(pool) if parts.len() > 1 => {
+            // The calling thread computes the first part and the pool's workers the others:
+            // no thread waits idle while another computes, and none spins beside the caller's
+            // own work between passes on a machine with as many cores as threads.
             let shared: &Tree = tree;
-            pool.install(|| {
-                parts
-                    .par_iter()
-                    .map(|r| run_part(w, d, shared, &items[r.clone()]))
-                    .collect()
-            })
+            let mut outs: Vec<Option<PartOut>> = (0..parts.len()).map(|_| None).collect();
+            let (first, rest) = outs.split_first_mut().expect("several parts");
+            pool.in_place_scope(|s| {
+                for (slot, r) in rest.iter_mut().zip(&parts[1..]) {
+                    s.spawn(move |_| *slot = Some(run_part(w, d, shared, &items[r.clone()])));
+                }
+                *first = Some(run_part(w, d, shared, &items[parts[0].clone()]));
+            });
+            outs.into_iter()
+                .map(|o| o.expect("every part ran"))
+                .collect()
         }
         _ => parts
             .iter()

@@ -64,7 +64,8 @@ pub struct NativeModel {
     hash: String,
     options: NativeOptions,
     weights: Weights,
-    /// The pool of `options.threads` threads (`None` for one thread: passes run inline).
+    /// The pool of `options.threads - 1` workers beside the calling thread, which computes a
+    /// part of every pass itself (`None` for one thread: passes run inline).
     pool: Option<rayon::ThreadPool>,
     tree: Tree,
     beams: Option<Beams>,
@@ -113,7 +114,7 @@ impl NativeModel {
         let weights = Weights::parse(&wbytes.bytes, &wbytes.path, &meta)?;
         let pool = if options.threads > 1 {
             let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(options.threads)
+                .num_threads(options.threads - 1)
                 .build()
                 .map_err(|e| ModelError::Runtime(format!("starting the native threads: {e}")))?;
             Some(pool)
