@@ -326,18 +326,7 @@ pub(crate) mod fma {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
+    use crate::native::uniform;
 
     #[test]
     fn scores_and_sums_match_f64_references() {
@@ -346,9 +335,9 @@ mod tests {
         for hd in [8, 16, 20, 32, 3] {
             let len = 37;
             let stride = hd + 5;
-            let q = random(hd, 1);
-            let keys = random(len * stride, 2);
-            let p = random(len, 3);
+            let q = uniform(hd, 1);
+            let keys = uniform(len * stride, 2);
+            let p = uniform(len, 3);
             let mut out = vec![0.0f32; len];
             scores(&q, &keys, stride, 0.25, &mut out);
             for (j, &o) in out.iter().enumerate() {
@@ -361,7 +350,7 @@ mod tests {
                     "hd {hd} key {j}: {o} vs {want}"
                 );
             }
-            let mut acc = random(hd, 4);
+            let mut acc = uniform(hd, 4);
             let start = acc.clone();
             accumulate(&p, &keys, stride, &mut acc);
             for d in 0..hd {
@@ -441,7 +430,7 @@ mod tests {
     #[test]
     fn softmax_matches_an_f64_softmax() {
         // Reference: the masked softmax in f64 with std's exp.
-        let x = random(45, 9);
+        let x = uniform(45, 9);
         let mask: Vec<f32> = (0..45)
             .map(|j| if j % 6 == 5 { 0.0 } else { 1.0 })
             .collect();
@@ -477,16 +466,16 @@ mod tests {
             (24, 11),
         ] {
             let stride = 3 * hd;
-            let q = random(hd, 5);
-            let keys = random(len * stride, 6);
-            let p = random(len, 7);
+            let q = uniform(hd, 5);
+            let keys = uniform(len * stride, 6);
+            let p = uniform(len, 7);
             let mut plain = vec![0.0f32; len];
             scores(&q, &keys, stride, 0.17, &mut plain);
             let mut wide = vec![0.0f32; len];
             wide_scores(&q, &keys, stride, 0.17, &mut wide);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&plain), bits(&wide), "scores, head {hd}, {len} keys");
-            let mut plain = random(hd, 8);
+            let mut plain = uniform(hd, 8);
             let mut wide = plain.clone();
             accumulate(&p, &keys, stride, &mut plain);
             wide_accumulate(&p, &keys, stride, &mut wide);
@@ -494,7 +483,7 @@ mod tests {
             let mask: Vec<f32> = (0..len)
                 .map(|j| if j % 4 == 3 { 0.0 } else { 1.0 })
                 .collect();
-            let mut plain: Vec<f32> = random(len, 10).iter().map(|v| v * 30.0).collect();
+            let mut plain: Vec<f32> = uniform(len, 10).iter().map(|v| v * 30.0).collect();
             let mut wide = plain.clone();
             softmax(&mut plain, &mask);
             wide_softmax(&mut wide, &mask);

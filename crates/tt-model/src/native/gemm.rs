@@ -164,18 +164,7 @@ mod wide {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
+    use crate::native::uniform;
 
     #[test]
     fn affine_matches_an_f64_product_and_the_plain_code_bit_for_bit() {
@@ -183,9 +172,9 @@ mod tests {
         // bits the AVX2/FMA build must give, for widths with and without a partial panel and
         // row counts with and without a partial tile.
         for (rows, inner, outputs) in [(13, 64, 192), (6, 64, 64), (1, 256, 64), (7, 20, 37)] {
-            let x = random(rows * inner, 1);
-            let wt = Array2::from_shape_vec((inner, outputs), random(inner * outputs, 2)).unwrap();
-            let bias = random(outputs, 3);
+            let x = uniform(rows * inner, 1);
+            let wt = Array2::from_shape_vec((inner, outputs), uniform(inner * outputs, 2)).unwrap();
+            let bias = uniform(outputs, 3);
             let panels = Panels::pack(&wt);
             let mut y = vec![0.0f32; rows * outputs];
             affine(&x, rows, &panels, &bias, &mut y, true);

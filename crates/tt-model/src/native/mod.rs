@@ -303,6 +303,21 @@ impl NativeModel {
     }
 }
 
+/// `n` numbers in [-1, 1) from a linear congruential generator seeded with `seed` (the
+/// kernels' unit tests).
+#[cfg(test)]
+pub(crate) fn uniform(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
 /// Which code of the kernels a [`NativeModel`] runs on this CPU with `options`: `"avx2+fma"` or
 /// `"plain"`. Both give the same bits; provenance records it.
 pub fn native_kernels(options: &NativeOptions) -> &'static str {
