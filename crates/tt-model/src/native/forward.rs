@@ -508,9 +508,8 @@ pub(crate) fn forward(
     let parts = split(tree, items, pool.map_or(1, |p| p.current_num_threads() + 1));
     let outs: Vec<PartOut> = match pool {
         Some(pool) if parts.len() > 1 => {
-            // The calling thread computes the first part and the pool's workers the others:
-            // no thread waits idle while another computes, and none spins beside the caller's
-            // own work between passes on a machine with as many cores as threads.
+            // The calling thread computes the first part and the pool's `threads - 1` workers
+            // the others, rather than waiting while the pool computes them all.
             let shared: &Tree = tree;
             let mut outs: Vec<Option<PartOut>> = (0..parts.len()).map(|_| None).collect();
             let (first, rest) = outs.split_first_mut().expect("several parts");
