@@ -2,7 +2,9 @@
 //! from a format 4 model's weights, with the beams' keys and values kept as a tree of shared
 //! segments ([`tree`]) and the attention reading each shared segment once for all the beams
 //! below it ([`forward`]). Exact to TT's full-window forward pass up to the order of float
-//! sums, as the ONNX path is; single-threaded, so its numbers do not depend on a thread count.
+//! sums, as the ONNX path is. Its numbers depend neither on the thread count (each row is
+//! computed the same way in any part of a pass) nor on the CPU (the kernels' AVX2/FMA and plain
+//! code give the same bits); `tests/native_parity.rs` checks both.
 
 mod attend;
 mod forward;
