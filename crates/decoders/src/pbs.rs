@@ -287,12 +287,11 @@ impl Decoder for Pbs {
             .collect();
         let sigma: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
         let mu = c.returns.to_vec();
-        let mut similarity = std::mem::take(&mut self.similarity);
-        self.tracker.matrix_into(&mut similarity);
-        let problem = PortfolioProblem::new(
+        let problem = PortfolioProblem::from_tracker(
             mu.clone(),
             sigma.clone(),
-            similarity,
+            &self.tracker,
+            std::mem::take(&mut self.similarity),
             self.params.delta,
             self.params.alpha,
         )

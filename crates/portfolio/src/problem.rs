@@ -13,7 +13,7 @@
 //! portfolio; it is strictly convex for `alpha > 0`, which is what lets every backend here
 //! certify its answer. See `docs/portfolio.md`.
 
-use crate::ProblemError;
+use crate::{ProblemError, SimilarityTracker};
 use ndarray::Array2;
 
 /// Relative tolerance for the symmetry and unit-diagonal checks on the similarity matrix:
@@ -47,6 +47,37 @@ impl PortfolioProblem {
         similarity: Array2<f64>,
         delta: f64,
         alpha: f64,
+    ) -> Result<Self, ProblemError> {
+        Self::build(mu, u, similarity, delta, alpha, true)
+    }
+
+    /// The problem over a [`SimilarityTracker`]'s population, its simple matching matrix
+    /// written into `buffer` (reused from step to step: [`Self::into_similarity`] gives it
+    /// back), with [`Self::new`]'s checks of `mu`, `u`, `delta`, `alpha` and the sizes. The
+    /// matrix itself is not scanned again: the tracker's integer counts make it exactly
+    /// symmetric with entries in `[0, 1]` and a unit diagonal to rounding (debug builds check
+    /// it anyway). PBS builds one of these at every pruning step.
+    pub fn from_tracker(
+        mu: Vec<f64>,
+        u: Vec<f64>,
+        tracker: &SimilarityTracker,
+        mut buffer: Array2<f64>,
+        delta: f64,
+        alpha: f64,
+    ) -> Result<Self, ProblemError> {
+        tracker.matrix_into(&mut buffer);
+        let problem = Self::build(mu, u, buffer, delta, alpha, false)?;
+        debug_assert!(check_similarity(&problem.s, problem.len()).is_ok());
+        Ok(problem)
+    }
+
+    fn build(
+        mu: Vec<f64>,
+        u: Vec<f64>,
+        similarity: Array2<f64>,
+        delta: f64,
+        alpha: f64,
+        check: bool,
     ) -> Result<Self, ProblemError> {
         let n = mu.len();
         let (rows, cols) = similarity.dim();
@@ -99,7 +130,9 @@ impl PortfolioProblem {
                 cols: n,
             });
         }
-        check_similarity(&s, n)?;
+        if check {
+            check_similarity(&s, n)?;
+        }
         Ok(Self {
             mu,
             u,

@@ -6,7 +6,7 @@
 mod common;
 
 use portfolio::instances::BeamTree;
-use portfolio::{smc_matrix, SimilarityError, SimilarityTracker};
+use portfolio::{smc_matrix, PortfolioProblem, SimilarityError, SimilarityTracker};
 use proptest::prelude::*;
 
 fn refs(seqs: &[Vec<u32>]) -> Vec<&[u32]> {
@@ -67,6 +67,26 @@ proptest! {
         }
         prop_assert_eq!(tracker.common_length(), steps.len() * 25);
         prop_assert_eq!(BeamTree::sequences(&steps).len(), tracker.len());
+    }
+
+    /// The problem built from the tracker without re-checking its matrix is the problem that
+    /// the fully checked constructor builds from the same matrix, which passes every check
+    /// (reference: `PortfolioProblem::new` on the from-scratch SMC matrix).
+    #[test]
+    fn problem_from_the_tracker_is_the_checked_problem(t in common::tree(48), seed in any::<u64>()) {
+        let steps = t.steps(seed);
+        let mut tracker = SimilarityTracker::new(1);
+        let mut seqs: Vec<Vec<u32>> = vec![Vec::new()];
+        for step in &steps {
+            tracker.extend(&step.parents, &step.token_slices()).unwrap();
+            seqs = step.parents.iter().zip(&step.tokens).map(|(&p, tk)| seqs[p].iter().chain(tk).copied().collect()).collect();
+            let n = seqs.len();
+            let mu: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let u: Vec<f64> = (0..n).map(|i| 0.1 + (i % 5) as f64 * 0.2).collect();
+            let checked = PortfolioProblem::new(mu.clone(), u.clone(), smc_matrix(&refs(&seqs)).unwrap(), 1.0, 0.1).unwrap();
+            let fast = PortfolioProblem::from_tracker(mu, u, &tracker, ndarray::Array2::zeros((1, 1)), 1.0, 0.1).unwrap();
+            prop_assert_eq!(fast, checked);
+        }
     }
 
     /// S is PSD: x'Sx equals (1/L) sum over positions and tokens of (sum of x over the rows
