@@ -100,6 +100,7 @@ fn lane_sum(values: impl Iterator<Item = f32>) -> f32 {
 /// operations: `mul_add` is a library call without FMA in the target features), within
 /// 5e-7 of `libm::erff` (4 ulp at 1; tested below), where a call to `erff` per element cost as much as a
 /// fifth of the products of a one-token step.
+#[inline(always)]
 fn erf(x: f32) -> f32 {
     let x = x.clamp(-4.0, 4.0);
     let x2 = x * x;
@@ -124,10 +125,32 @@ fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool, fma: bool) -> Array2<f32> 
     let x = x.as_slice().expect("standard layout");
     gemm::affine(x, rows, &l.panels, &l.bias, &mut y, fma);
     if gelu {
-        y.iter_mut()
-            .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
+        #[cfg(target_arch = "x86_64")]
+        if fma {
+            // SAFETY: `fma` is only set where the CPU has AVX2 (and FMA).
+            unsafe { gelu_avx2(&mut y) };
+        } else {
+            gelu_in_place(&mut y);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        gelu_in_place(&mut y);
     }
     Array2::from_shape_vec((rows, out), y).expect("rows x outputs")
+}
+
+/// TT's exact GELU, `0.5 x (1 + erf(x / sqrt 2))`, in place.
+#[inline(always)]
+fn gelu_in_place(y: &mut [f32]) {
+    y.iter_mut()
+        .for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
+}
+
+/// [`gelu_in_place`] compiled for AVX2: eight lanes of the same operations (no fused ones),
+/// so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gelu_avx2(y: &mut [f32]) {
+    gelu_in_place(y)
 }
 
 /// The rows of a part: for every new token its item and window position; item `i`'s rows
