@@ -113,6 +113,8 @@ struct Workspace {
     col: Vec<f64>,
     /// `S_{:,F} (u_F * w_F)`, full length.
     acc: Vec<f64>,
+    /// Reduced costs at zero weight, full length.
+    reduced: Vec<f64>,
 }
 
 /// The data the solver reads, with `rho` of `Qt = Q + rho 11'`.
@@ -315,13 +317,17 @@ impl Workspace {
             .map(|&i| grad(i, self.acc[i], self.w[i]))
             .sum::<f64>()
             / k;
+        let terms = PriceTerms {
+            two_delta: data.two_delta,
+            two_alpha: data.two_alpha,
+            rho_mass: data.rho * mass,
+            nu,
+        };
+        self.reduced.resize(n, 0.0);
+        reduced_costs(&mut self.reduced, &self.acc, u, mu, &terms);
         let mut best: Option<(usize, f64)> = None;
-        for j in 0..n {
-            if self.in_support[j] {
-                continue;
-            }
-            let r = grad(j, self.acc[j], 0.0) - nu;
-            if best.is_none_or(|(_, b)| r < b) {
+        for (j, &r) in self.reduced.iter().enumerate() {
+            if !self.in_support[j] && best.is_none_or(|(_, b)| r < b) {
                 best = Some((j, r));
             }
         }
@@ -419,8 +425,8 @@ fn not_converged(status: SolveStatus, iterations: usize) -> SolveError {
 }
 
 wider_where_available! {
-    /// `acc = S_{:,F} (u_F * w_F)`, row by row of `S` in support order: the hottest loop of a
-    /// solve, four lanes wide where the CPU has AVX instead of SSE2's two, with the same bits.
+    /// `acc = S_{:,F} (u_F * w_F)`: the hottest loop of a solve, four lanes wide where the
+    /// CPU has AVX instead of SSE2's two, with the same bits.
     fn accumulate_rows(
         acc: &mut [f64],
         support: &[usize],
@@ -430,6 +436,12 @@ wider_where_available! {
     ) = accumulate_rows_portable, "avx"
 }
 
+/// Entries of `acc` held in registers while the support's rows stream past.
+const ACC_BLOCK: usize = 16;
+
+/// Every entry is `0 + v_0 s_0j + v_1 s_1j + ...` with `v_i = u_i w_i`, summed in support
+/// order, as a row-by-row accumulation gives it; a block of [`ACC_BLOCK`] entries stays in
+/// registers over all the support's rows, so `acc` is written once instead of once per row.
 #[inline(always)]
 fn accumulate_rows_portable(
     acc: &mut [f64],
@@ -438,12 +450,49 @@ fn accumulate_rows_portable(
     w: &[f64],
     p: &PortfolioProblem,
 ) {
-    acc.iter_mut().for_each(|x| *x = 0.0);
-    for &i in support {
-        let v = u[i] * w[i];
-        for (a, s) in acc.iter_mut().zip(p.similarity_row(i)) {
-            *a += v * s;
+    let n = acc.len();
+    let blocks = n / ACC_BLOCK * ACC_BLOCK;
+    for (b, out) in acc[..blocks].chunks_exact_mut(ACC_BLOCK).enumerate() {
+        let j0 = b * ACC_BLOCK;
+        let mut a = [0.0f64; ACC_BLOCK];
+        for &i in support {
+            let v = u[i] * w[i];
+            let s = &p.similarity_row(i)[j0..j0 + ACC_BLOCK];
+            for (a, s) in a.iter_mut().zip(s) {
+                *a += v * s;
+            }
         }
+        out.copy_from_slice(&a);
+    }
+    for (j, out) in acc.iter_mut().enumerate().skip(blocks) {
+        let mut a = 0.0;
+        for &i in support {
+            a += u[i] * w[i] * p.similarity_row(i)[j];
+        }
+        *out = a;
+    }
+}
+
+wider_where_available! {
+    /// `out_j = (2 delta u_j acc_j + 2 alpha * 0 + rho * mass - mu_j) - nu`: the reduced cost of
+    /// each candidate at zero weight, every entry by the same operations at any width.
+    fn reduced_costs(out: &mut [f64], acc: &[f64], u: &[f64], mu: &[f64], c: &PriceTerms) =
+        reduced_costs_portable, "avx"
+}
+
+/// The scalars of a reduced cost (see [`reduced_costs`]).
+struct PriceTerms {
+    two_delta: f64,
+    two_alpha: f64,
+    rho_mass: f64,
+    nu: f64,
+}
+
+#[inline(always)]
+fn reduced_costs_portable(out: &mut [f64], acc: &[f64], u: &[f64], mu: &[f64], c: &PriceTerms) {
+    let zero = c.two_alpha * 0.0;
+    for (((o, a), u), m) in out.iter_mut().zip(acc).zip(u).zip(mu) {
+        *o = c.two_delta * u * a + zero + c.rho_mass - m - c.nu;
     }
 }
 
@@ -452,18 +501,54 @@ fn forward(l: &[f64], n: usize, k: usize, b: &mut [f64]) {
     forward_rows(l, n, 0, k, b);
 }
 
+/// Factor rows solved together by [`forward_rows`]: independent sums, so the adds of one
+/// row do not wait for the previous add's latency.
+const FORWARD_BLOCK: usize = 4;
+
 /// Rows `from..k` of the forward solve `L y = b` in place, `b[..from]` already solved.
+///
+/// Row `r` is `b_r = (b_r - sum_{c<r} L_rc b_c) / L_rr`, its sum taken in column order.
+/// [`FORWARD_BLOCK`] rows take their sums over the columns solved before the block together,
+/// then each adds the block's own columns in order: the same operations, so the same bits, as
+/// one row after the other.
 fn forward_rows(l: &[f64], n: usize, from: usize, k: usize, b: &mut [f64]) {
-    for r in from..k {
+    const Q: usize = FORWARD_BLOCK;
+    let mut r = from;
+    while r + Q <= k {
+        let rows: [&[f64]; Q] = std::array::from_fn(|q| &l[(r + q) * n..(r + q) * n + r + q + 1]);
+        let mut s = [-0.0f64; Q];
+        for (c, &y) in b[..r].iter().enumerate() {
+            for q in 0..Q {
+                s[q] += rows[q][c] * y;
+            }
+        }
+        for q in 0..Q {
+            for c in r..r + q {
+                s[q] += rows[q][c] * b[c];
+            }
+            b[r + q] = (b[r + q] - s[q]) / rows[q][r + q];
+        }
+        r += Q;
+    }
+    for r in r..k {
         let row = &l[r * n..r * n + r];
-        let s: f64 = row.iter().zip(&b[..r]).map(|(a, y)| a * y).sum();
+        let mut s = -0.0;
+        for (a, y) in row.iter().zip(&b[..r]) {
+            s += a * y;
+        }
         b[r] = (b[r] - s) / l[r * n + r];
     }
 }
 
-/// [`backward`] for two right-hand sides at once: each factor row is read once, and each
-/// vector gets exactly the operations `backward` would give it.
-fn backward_pair(l: &[f64], n: usize, k: usize, y1: &mut [f64], y2: &mut [f64]) {
+wider_where_available! {
+    /// [`backward`] for two right-hand sides at once: each factor row is read once, and each
+    /// vector gets exactly the operations `backward` would give it (AVX where the CPU has it).
+    fn backward_pair(l: &[f64], n: usize, k: usize, y1: &mut [f64], y2: &mut [f64]) =
+        backward_pair_portable, "avx"
+}
+
+#[inline(always)]
+fn backward_pair_portable(l: &[f64], n: usize, k: usize, y1: &mut [f64], y2: &mut [f64]) {
     for r in (0..k).rev() {
         let d = l[r * n + r];
         let (x1, x2) = (y1[r] / d, y2[r] / d);
@@ -505,21 +590,135 @@ mod tests {
         .unwrap()
     }
 
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
     #[test]
-    fn the_avx_accumulation_gives_the_portable_bits() {
-        // Against the portable loop itself (SSE2 or scalar): the dispatched accumulation must
-        // give every entry the same bits, on supports of every size up to the whole set.
-        let p = problem(70, 5, 0.1);
-        let u = p.u().to_vec();
-        let w: Vec<f64> = (0..70).map(|i| 1.0 / (1.0 + i as f64)).collect();
-        for k in [1, 3, 8, 33, 70] {
-            let support: Vec<usize> = (0..k).map(|m| (m * 37) % 70).collect();
-            let (mut fast, mut plain) = (vec![7.0; 70], vec![-1.0; 70]);
-            accumulate_rows(&mut fast, &support, &u, &w, &p);
-            accumulate_rows_portable(&mut plain, &support, &u, &w, &p);
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&fast), bits(&plain), "support of {k}");
+    fn the_blocked_accumulation_gives_the_row_by_row_bits() {
+        // Against the plain row-by-row sum (`acc += u_i w_i S_i` for each support row in
+        // order), at every width the CPU offers: each entry must keep its bits, on supports of
+        // every size up to the whole set and lengths with and without a partial block.
+        for n in [70, 64, 5] {
+            let p = problem(n, 5, 0.1);
+            let u = p.u().to_vec();
+            let w: Vec<f64> = (0..n).map(|i| 1.0 / (1.0 + i as f64)).collect();
+            for k in [1, 3, 8, 33, n] {
+                let support: Vec<usize> = (0..k.min(n)).map(|m| (m * 37) % n).collect();
+                let mut reference = vec![0.0; n];
+                for &i in &support {
+                    let v = u[i] * w[i];
+                    for (a, s) in reference.iter_mut().zip(p.similarity_row(i)) {
+                        *a += v * s;
+                    }
+                }
+                let (mut fast, mut plain) = (vec![7.0; n], vec![-1.0; n]);
+                accumulate_rows(&mut fast, &support, &u, &w, &p);
+                accumulate_rows_portable(&mut plain, &support, &u, &w, &p);
+                assert_eq!(bits(&fast), bits(&reference), "n {n}, support of {k}");
+                assert_eq!(bits(&plain), bits(&reference), "n {n}, support of {k}");
+            }
         }
+    }
+
+    #[test]
+    fn the_reduced_costs_give_the_scalar_bits() {
+        // Against the gradient formula one candidate at a time, as the pricing loop wrote it.
+        let p = problem(37, 2, 0.1);
+        let (u, mu) = (p.u(), p.mu());
+        let acc: Vec<f64> = (0..37).map(|j| (j as f64 * 0.37).sin()).collect();
+        let (two_delta, two_alpha, rho, mass, nu) = (2.0, 0.2, 1.7, 0.999_999_9, -0.31);
+        let terms = PriceTerms {
+            two_delta,
+            two_alpha,
+            rho_mass: rho * mass,
+            nu,
+        };
+        let mut fast = vec![0.0; 37];
+        reduced_costs(&mut fast, &acc, u, mu, &terms);
+        let scalar: Vec<f64> = (0..37)
+            .map(|j| two_delta * u[j] * acc[j] + two_alpha * 0.0 + rho * mass - mu[j] - nu)
+            .collect();
+        assert_eq!(bits(&fast), bits(&scalar));
+    }
+
+    /// Lower triangular, row stride `n`, entries of both signs with exact zeros and negative
+    /// zeros among them (the signs of zero sums must survive too).
+    fn triangle(n: usize, seed: u64) -> Vec<f64> {
+        let mut l = vec![0.0; n * n];
+        let mut x = seed;
+        for r in 0..n {
+            for c in 0..=r {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let v = ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5;
+                l[r * n + c] = match x % 11 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ if r == c => 1.0 + v.abs(),
+                    _ => v,
+                };
+            }
+            if l[r * n + r] == 0.0 {
+                l[r * n + r] = 1.5;
+            }
+        }
+        l
+    }
+
+    #[test]
+    fn the_blocked_forward_solve_gives_the_row_by_row_bits() {
+        // Against the row-by-row forward solve (each row's sum by `Iterator::sum` in column
+        // order), from every solved prefix, so partial blocks and tails are all crossed.
+        fn reference(l: &[f64], n: usize, from: usize, k: usize, b: &mut [f64]) {
+            for r in from..k {
+                let row = &l[r * n..r * n + r];
+                let s: f64 = row.iter().zip(&b[..r]).map(|(a, y)| a * y).sum();
+                b[r] = (b[r] - s) / l[r * n + r];
+            }
+        }
+        let n = 23;
+        for seed in 0..4 {
+            let l = triangle(n, seed);
+            for k in [1, 4, 9, 23] {
+                for from in 0..=k {
+                    let rhs: Vec<f64> = (0..k)
+                        .map(|i| match (i + seed as usize) % 5 {
+                            0 => 0.0,
+                            1 => -0.0,
+                            _ => (i as f64 * 1.3).cos(),
+                        })
+                        .collect();
+                    let (mut fast, mut slow) = (rhs.clone(), rhs.clone());
+                    reference(&l, n, 0, from, &mut slow);
+                    fast[..from].copy_from_slice(&slow[..from]);
+                    forward_rows(&l, n, from, k, &mut fast);
+                    reference(&l, n, from, k, &mut slow);
+                    assert_eq!(bits(&fast), bits(&slow), "seed {seed}, rows {from}..{k}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_avx_backward_pair_gives_the_portable_bits() {
+        // Against the portable loop and against `backward` on each vector alone.
+        let n = 19;
+        let l = triangle(n, 7);
+        let y1: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+        let y2: Vec<f64> = (0..n).map(|i| (i as f64 * 0.5).cos()).collect();
+        let (mut a1, mut a2, mut b1, mut b2) = (y1.clone(), y2.clone(), y1.clone(), y2);
+        backward_pair(&l, n, n, &mut a1, &mut a2);
+        backward_pair_portable(&l, n, n, &mut b1, &mut b2);
+        assert_eq!((bits(&a1), bits(&a2)), (bits(&b1), bits(&b2)));
+        let mut c1 = y1;
+        backward(&l, n, n, &mut c1);
+        assert_eq!(
+            bits(&c1),
+            bits(&a1),
+            "the pair gives each vector `backward`'s bits"
+        );
     }
 
     /// Dense Cholesky of `Qt_FF` from scratch (textbook algorithm, independent of the updates).

@@ -59,15 +59,25 @@ fn common_len(mut lens: impl Iterator<Item = usize>) -> Result<usize, (usize, us
 /// Incremental simple matching over a population of equal-length sequences that grow by
 /// extension of parents (decoding) and are re-selected (pruning).
 ///
-/// Only the pairwise match counts are stored, never the sequences themselves.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// Only the pairwise match counts are stored, never the sequences themselves. A re-selection
+/// is only noted, and the next extension gathers through both selections at once; rows that
+/// come from one stored row are gathered once and copied.
+#[derive(Debug, Clone)]
 pub struct SimilarityTracker {
     rows: usize,
     length: usize,
-    /// Row-major `rows x rows` match counts.
+    /// Row-major `stored x stored` match counts.
     counts: Vec<u32>,
+    /// Rows of `counts`.
+    stored: usize,
+    /// Row `i` of the population is stored row `selected[i]`, when a re-selection is pending.
+    selected: Option<Vec<usize>>,
     /// Next state, swapped in after an update (avoids reallocating every step).
     next: Vec<u32>,
+    /// For each stored row, the first new row gathered from it (`usize::MAX`: none yet).
+    first_from: Vec<usize>,
+    /// Stored rows of the children being gathered.
+    sources: Vec<usize>,
     /// New tokens, position-major (`d x rows`).
     tokens: Vec<u32>,
     /// The same as bytes, when every token fits in one.
@@ -75,6 +85,19 @@ pub struct SimilarityTracker {
     /// New matches of one row, in bytes (`d < 256`).
     matches8: Vec<u8>,
 }
+
+/// Equal when they track the same population: the same size, length and match counts (a
+/// pending re-selection and the scratch buffers do not count).
+impl PartialEq for SimilarityTracker {
+    fn eq(&self, other: &Self) -> bool {
+        let n = self.rows;
+        n == other.rows
+            && self.length == other.length
+            && (0..n).all(|i| (0..n).all(|j| self.matches(i, j) == other.matches(i, j)))
+    }
+}
+
+impl Eq for SimilarityTracker {}
 
 wider_where_available! {
     /// Adds to each row `i` of `counts` (`m x m`) its matches with every row over the
@@ -121,7 +144,11 @@ impl SimilarityTracker {
             rows,
             length: 0,
             counts: vec![0; rows * rows],
+            stored: rows,
+            selected: None,
             next: Vec::new(),
+            first_from: Vec::new(),
+            sources: Vec::new(),
             tokens: Vec::new(),
             tokens8: Vec::new(),
             matches8: Vec::new(),
@@ -195,28 +222,30 @@ impl SimilarityTracker {
         }
         std::mem::swap(&mut self.counts, &mut self.next);
         self.rows = m;
+        self.stored = m;
         self.length += d;
         Ok(())
     }
 
     /// Re-selects rows without adding tokens: row `i` becomes old row `parents[i]`
-    /// (rows may repeat, as PBS samples with replacement).
+    /// (rows may repeat, as PBS samples with replacement). Costs `O(N)`: the counts are
+    /// gathered by the next [`Self::extend`], or on reading.
     pub fn reorder(&mut self, parents: &[usize]) -> Result<(), SimilarityError> {
         self.check_parents(parents)?;
-        self.gather(parents);
-        std::mem::swap(&mut self.counts, &mut self.next);
+        let selected = match &self.selected {
+            Some(old) => parents.iter().map(|&p| old[p]).collect(),
+            None => parents.to_vec(),
+        };
+        self.selected = Some(selected);
         self.rows = parents.len();
         Ok(())
     }
 
     /// The similarity matrix `S = counts / L` (all ones while `L = 0`).
     pub fn matrix(&self) -> Array2<f64> {
-        let n = self.rows;
-        if self.length == 0 {
-            return Array2::ones((n, n));
-        }
-        let scale = 1.0 / self.length as f64;
-        Array2::from_shape_fn((n, n), |(i, j)| self.counts[i * n + j] as f64 * scale)
+        let mut out = Array2::zeros((self.rows, self.rows));
+        self.matrix_into(&mut out);
+        out
     }
 
     /// Writes `S` into `out`, reusing its buffer when it already has the right shape (the
@@ -232,11 +261,11 @@ impl SimilarityTracker {
             return;
         }
         let scale = 1.0 / self.length as f64;
-        match out.as_slice_mut() {
-            Some(o) => scale_counts(o, &self.counts, scale),
-            None => {
-                for (o, &c) in out.iter_mut().zip(&self.counts) {
-                    *o = c as f64 * scale;
+        match (out.as_slice_mut(), &self.selected) {
+            (Some(o), None) => scale_counts(o, &self.counts, scale),
+            _ => {
+                for ((i, j), o) in out.indexed_iter_mut() {
+                    *o = self.matches(i, j) as f64 * scale;
                 }
             }
         }
@@ -244,7 +273,10 @@ impl SimilarityTracker {
 
     /// Number of matching positions of rows `i` and `j`.
     pub fn matches(&self, i: usize, j: usize) -> u32 {
-        self.counts[i * self.rows + j]
+        match &self.selected {
+            Some(sel) => self.counts[sel[i] * self.stored + sel[j]],
+            None => self.counts[i * self.stored + j],
+        }
     }
 
     /// Number of sequences `N`.
@@ -273,16 +305,31 @@ impl SimilarityTracker {
         }
     }
 
-    /// `next[i, j] = counts[parents[i], parents[j]]`.
+    /// `next[i, j] = counts[s_i, s_j]` for the stored rows `s` of `parents` (through a pending
+    /// re-selection). Children of one stored row get one gathered row, copied; every entry of
+    /// `next` is written, so it is not cleared first.
     fn gather(&mut self, parents: &[usize]) {
-        let (n, m) = (self.rows, parents.len());
-        self.next.clear();
+        let (n, m) = (self.stored, parents.len());
+        self.sources.clear();
+        match self.selected.take() {
+            Some(sel) => self.sources.extend(parents.iter().map(|&p| sel[p])),
+            None => self.sources.extend_from_slice(parents),
+        }
         self.next.resize(m * m, 0);
-        for (i, &pi) in parents.iter().enumerate() {
-            let src = &self.counts[pi * n..(pi + 1) * n];
-            let dst = &mut self.next[i * m..(i + 1) * m];
-            for (d, &pj) in dst.iter_mut().zip(parents) {
-                *d = src[pj];
+        self.first_from.clear();
+        self.first_from.resize(n, usize::MAX);
+        for i in 0..m {
+            let si = self.sources[i];
+            let first = self.first_from[si];
+            if first == usize::MAX {
+                self.first_from[si] = i;
+                let src = &self.counts[si * n..(si + 1) * n];
+                let dst = &mut self.next[i * m..(i + 1) * m];
+                for (d, &sj) in dst.iter_mut().zip(&self.sources) {
+                    *d = src[sj];
+                }
+            } else {
+                self.next.copy_within(first * m..(first + 1) * m, i * m);
             }
         }
     }

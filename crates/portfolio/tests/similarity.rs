@@ -39,8 +39,9 @@ fn cholesky_ok(a: &ndarray::Array2<f64>) -> bool {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
-    /// Extending step by step (with re-selections in between, as pruning does) gives exactly
-    /// the from-scratch matrix of the full sequences, for byte-sized and wider tokens.
+    /// Extending step by step (with re-selections in between, as pruning does, one or two
+    /// before each extension) gives exactly the from-scratch matrix of the full sequences, for
+    /// byte-sized and wider tokens.
     #[test]
     fn incremental_equals_from_scratch(t in common::tree(48), seed in any::<u64>(), reselect in any::<u64>(), wide in any::<bool>()) {
         let mut steps = t.steps(seed);
@@ -64,6 +65,15 @@ proptest! {
             tracker.reorder(&pick).unwrap();
             seqs = pick.iter().map(|&i| seqs[i].clone()).collect();
             prop_assert_eq!(tracker.matrix(), smc_matrix(&refs(&seqs)).unwrap());
+            // A second one before the next extension: the two compose.
+            let back: Vec<usize> = (0..n).rev().collect();
+            tracker.reorder(&back).unwrap();
+            seqs.reverse();
+            let scratch = smc_matrix(&refs(&seqs)).unwrap();
+            let same = seqs[0].iter().zip(&seqs[n - 1]).filter(|(a, b)| a == b).count();
+            prop_assert_eq!(tracker.matches(0, n - 1) as usize, same);
+            tracker.matrix_into(&mut reused);
+            prop_assert_eq!(&reused, &scratch);
         }
         prop_assert_eq!(tracker.common_length(), steps.len() * 25);
         prop_assert_eq!(BeamTree::sequences(&steps).len(), tracker.len());
