@@ -325,13 +325,15 @@ impl Workspace {
         };
         self.reduced.resize(n, 0.0);
         reduced_costs(&mut self.reduced, &self.acc, u, mu, &terms);
-        let mut best: Option<(usize, f64)> = None;
-        for (j, &r) in self.reduced.iter().enumerate() {
-            if !self.in_support[j] && best.is_none_or(|(_, b)| r < b) {
-                best = Some((j, r));
+        // The first smallest off-support entry, without a branch per candidate.
+        let mut best = (usize::MAX, f64::INFINITY);
+        for (j, (&r, &on)) in self.reduced.iter().zip(&self.in_support).enumerate() {
+            let r = if on { f64::INFINITY } else { r };
+            if r < best.1 {
+                best = (j, r);
             }
         }
-        best
+        (best.0 != usize::MAX).then_some(best)
     }
 
     /// Brings candidate `j` into the support (appending a Cholesky row), first swapping out
@@ -436,12 +438,12 @@ wider_where_available! {
     ) = accumulate_rows_portable, "avx"
 }
 
-/// Entries of `acc` held in registers while the support's rows stream past.
-const ACC_BLOCK: usize = 16;
+/// Support rows added to `acc` in one pass over it.
+const ACC_ROWS: usize = 8;
 
 /// Every entry is `0 + v_0 s_0j + v_1 s_1j + ...` with `v_i = u_i w_i`, summed in support
-/// order, as a row-by-row accumulation gives it; a block of [`ACC_BLOCK`] entries stays in
-/// registers over all the support's rows, so `acc` is written once instead of once per row.
+/// order, as a row-by-row accumulation gives it; [`ACC_ROWS`] rows stream past together, so
+/// `acc` is read and written once per group of rows, and every row is read front to back.
 #[inline(always)]
 fn accumulate_rows_portable(
     acc: &mut [f64],
@@ -450,26 +452,25 @@ fn accumulate_rows_portable(
     w: &[f64],
     p: &PortfolioProblem,
 ) {
+    acc.fill(0.0);
     let n = acc.len();
-    let blocks = n / ACC_BLOCK * ACC_BLOCK;
-    for (b, out) in acc[..blocks].chunks_exact_mut(ACC_BLOCK).enumerate() {
-        let j0 = b * ACC_BLOCK;
-        let mut a = [0.0f64; ACC_BLOCK];
-        for &i in support {
-            let v = u[i] * w[i];
-            let s = &p.similarity_row(i)[j0..j0 + ACC_BLOCK];
-            for (a, s) in a.iter_mut().zip(s) {
-                *a += v * s;
+    let mut groups = support.chunks_exact(ACC_ROWS);
+    for g in &mut groups {
+        let v: [f64; ACC_ROWS] = std::array::from_fn(|q| u[g[q]] * w[g[q]]);
+        let r: [&[f64]; ACC_ROWS] = std::array::from_fn(|q| &p.similarity_row(g[q])[..n]);
+        for j in 0..n {
+            let mut x = acc[j];
+            for q in 0..ACC_ROWS {
+                x += v[q] * r[q][j];
             }
+            acc[j] = x;
         }
-        out.copy_from_slice(&a);
     }
-    for (j, out) in acc.iter_mut().enumerate().skip(blocks) {
-        let mut a = 0.0;
-        for &i in support {
-            a += u[i] * w[i] * p.similarity_row(i)[j];
+    for &i in groups.remainder() {
+        let v = u[i] * w[i];
+        for (a, s) in acc.iter_mut().zip(p.similarity_row(i)) {
+            *a += v * s;
         }
-        *out = a;
     }
 }
 
