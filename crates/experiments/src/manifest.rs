@@ -1,4 +1,5 @@
-//! `manifest.json`: the experiment as resolved, with code provenance, next to its records.
+//! `manifest.json`: the experiment as resolved, with code provenance, next to its records. Paths
+//! inside a git checkout are written relative to its root, whatever the working directory.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -9,6 +10,7 @@ use serde_json::json;
 use crate::config::Experiment;
 use crate::error::ExperimentError;
 use crate::plan::RunSpec;
+use crate::provenance::checkout_path;
 use crate::store::sync_dir;
 
 /// Writes `<output>/manifest.json` atomically (temp file + rename), so concurrent shards
@@ -27,7 +29,7 @@ pub fn write_manifest(
     let envs: Vec<_> = exp
         .envs
         .iter()
-        .map(|e| json!({"id": e.id, "dataset": e.dataset, "model": e.model, "model_hash": e.model_hash}))
+        .map(|e| json!({"id": e.id, "dataset": e.dataset, "model": checkout_path(&e.model), "model_hash": e.model_hash}))
         .collect();
     let decoders: Vec<_> = exp
         .decoders
@@ -51,7 +53,7 @@ pub fn write_manifest(
         .collect();
     let manifest = json!({
         "experiment": exp.name,
-        "config_file": exp.file,
+        "config_file": checkout_path(&exp.file),
         "config_hash": config_hash,
         "commit": commit,
         "versions": versions,

@@ -40,6 +40,26 @@ pub fn git_commit(dir: &Path, outputs: &[&Path]) -> String {
     }
 }
 
+/// `path` relative to the root of the git checkout that holds it, so that a manifest names the
+/// config and the models the same way wherever the run was started from (`pbs run
+/// experiments/x.toml` from the root and `pbs run x.toml` from `experiments/` both give
+/// `experiments/x.toml` and `models/...`); `path` as given outside a checkout, or where it does
+/// not exist or git cannot tell.
+pub fn checkout_path(path: &Path) -> PathBuf {
+    let relative = || {
+        let abs = path.canonicalize().ok()?;
+        let dir = if abs.is_dir() {
+            abs.as_path()
+        } else {
+            abs.parent()?
+        };
+        let top = git(dir, &["rev-parse", "--show-toplevel"])
+            .and_then(|t| PathBuf::from(text(&t)).canonicalize().ok())?;
+        abs.strip_prefix(&top).ok().map(Path::to_path_buf)
+    };
+    relative().unwrap_or_else(|| path.to_path_buf())
+}
+
 /// `None` when git fails; `Some(None)` for a clean tree, else `Some(Some(hash))`.
 fn changes_hash(dir: &Path, outputs: &[&Path]) -> Option<Option<String>> {
     let top = git(dir, &["rev-parse", "--show-toplevel"])

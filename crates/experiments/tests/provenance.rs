@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 use common::scratch;
-use experiments::provenance::git_commit;
+use experiments::provenance::{checkout_path, git_commit};
 
 fn git(dir: &Path, args: &[&str]) -> String {
     let out = Command::new("git")
@@ -63,6 +63,24 @@ fn own_outputs_do_not_make_the_tree_dirty() {
     // A changed config is code: dirty whatever the outputs.
     std::fs::write(config_dir.join("exp.toml"), "name = \"changed\"\n").unwrap();
     assert!(git_commit(&config_dir, &[&output]).starts_with(&format!("{head}-dirty-")));
+}
+
+#[test]
+fn paths_in_a_checkout_are_named_from_its_root() {
+    // Against the repository's layout made here: the config and a model reached through
+    // `experiments/..`, as a run started from `experiments/` spells them.
+    let repo = scratch("provenance-paths");
+    git(&repo, &["init", "-q"]);
+    std::fs::create_dir_all(repo.join("experiments")).unwrap();
+    std::fs::create_dir_all(repo.join("models/m")).unwrap();
+    std::fs::write(repo.join("experiments/exp.toml"), "name = \"exp\"\n").unwrap();
+    let config = repo.join("experiments/exp.toml");
+    let model = repo.join("experiments/../models/m");
+    assert_eq!(checkout_path(&config), Path::new("experiments/exp.toml"));
+    assert_eq!(checkout_path(&model), Path::new("models/m"));
+    // A path that does not exist is kept as given.
+    let missing = Path::new("../no/such/model");
+    assert_eq!(checkout_path(missing), missing);
 }
 
 /// A fresh empty directory in the system temp dir, with git's repository search stopped at
