@@ -53,17 +53,21 @@ pub fn checkout_path(path: &Path) -> PathBuf {
         } else {
             abs.parent()?
         };
-        let top = git(dir, &["rev-parse", "--show-toplevel"])
-            .and_then(|t| PathBuf::from(text(&t)).canonicalize().ok())?;
+        let top = checkout_top(dir)?;
         abs.strip_prefix(&top).ok().map(Path::to_path_buf)
     };
     relative().unwrap_or_else(|| path.to_path_buf())
 }
 
+/// The root of the git checkout holding `dir`, canonical; `None` outside one.
+fn checkout_top(dir: &Path) -> Option<PathBuf> {
+    git(dir, &["rev-parse", "--show-toplevel"])
+        .and_then(|t| PathBuf::from(text(&t)).canonicalize().ok())
+}
+
 /// `None` when git fails; `Some(None)` for a clean tree, else `Some(Some(hash))`.
 fn changes_hash(dir: &Path, outputs: &[&Path]) -> Option<Option<String>> {
-    let top = git(dir, &["rev-parse", "--show-toplevel"])
-        .and_then(|t| PathBuf::from(text(&t)).canonicalize().ok())?;
+    let top = checkout_top(dir)?;
     let mut pathspec = vec![".".to_string()];
     pathspec.extend(excludes(&top, outputs));
     let pathspec: Vec<&str> = pathspec.iter().map(String::as_str).collect();

@@ -31,13 +31,19 @@ fn git(dir: &Path, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
-#[test]
-fn own_outputs_do_not_make_the_tree_dirty() {
-    let repo = scratch("provenance");
+/// A new git repository named `name` holding `experiments/exp.toml` (not committed).
+fn repository_with_config(name: &str) -> std::path::PathBuf {
+    let repo = scratch(name);
     git(&repo, &["init", "-q"]);
     std::fs::create_dir_all(repo.join("experiments")).unwrap();
-    std::fs::create_dir_all(repo.join("results/exp")).unwrap();
     std::fs::write(repo.join("experiments/exp.toml"), "name = \"exp\"\n").unwrap();
+    repo
+}
+
+#[test]
+fn own_outputs_do_not_make_the_tree_dirty() {
+    let repo = repository_with_config("provenance");
+    std::fs::create_dir_all(repo.join("results/exp")).unwrap();
     std::fs::write(repo.join("results/exp/manifest.json"), "{}\n").unwrap();
     git(&repo, &["add", "."]);
     git(&repo, &["commit", "-q", "-m", "init"]);
@@ -69,11 +75,8 @@ fn own_outputs_do_not_make_the_tree_dirty() {
 fn paths_in_a_checkout_are_named_from_its_root() {
     // Against the repository's layout made here: the config and a model reached through
     // `experiments/..`, as a run started from `experiments/` spells them.
-    let repo = scratch("provenance-paths");
-    git(&repo, &["init", "-q"]);
-    std::fs::create_dir_all(repo.join("experiments")).unwrap();
+    let repo = repository_with_config("provenance-paths");
     std::fs::create_dir_all(repo.join("models/m")).unwrap();
-    std::fs::write(repo.join("experiments/exp.toml"), "name = \"exp\"\n").unwrap();
     let config = repo.join("experiments/exp.toml");
     let model = repo.join("experiments/../models/m");
     assert_eq!(checkout_path(&config), Path::new("experiments/exp.toml"));
