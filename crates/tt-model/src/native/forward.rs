@@ -121,9 +121,8 @@ fn erf(x: f32) -> f32 {
 /// bias), optionally followed by TT's exact GELU.
 fn linear(x: ArrayView2<f32>, l: &Linear, gelu: bool, fma: bool) -> Array2<f32> {
     let (rows, out) = (x.nrows(), l.panels.outputs);
-    let mut y = vec![0.0f32; rows * out];
     let x = x.as_slice().expect("standard layout");
-    gemm::affine(x, rows, &l.panels, &l.bias, &mut y, fma);
+    let mut y = gemm::affine_new(x, rows, &l.panels, &l.bias, fma);
     if gelu {
         #[cfg(target_arch = "x86_64")]
         if fma {

@@ -10,6 +10,7 @@
 //! operands on every call: a tenth of a hopper planning step at these 64-wide sizes.)
 
 use ndarray::Array2;
+use std::mem::MaybeUninit;
 
 /// Columns per panel: two registers of eight.
 pub(crate) const PANEL: usize = 16;
@@ -48,9 +49,29 @@ impl Panels {
     }
 }
 
+/// [`affine`] into a new `[rows, out]` buffer, which is written without being zeroed first
+/// (the zeroing was about 4% of a sampling planning step: docs/model-performance.md).
+pub(crate) fn affine_new(x: &[f32], rows: usize, w: &Panels, bias: &[f32], fma: bool) -> Vec<f32> {
+    let len = rows * w.outputs;
+    let mut y = Vec::with_capacity(len);
+    affine(x, rows, w, bias, &mut y.spare_capacity_mut()[..len], fma);
+    // SAFETY: `affine` writes every one of the `len` entries (each row of every panel's
+    // columns), and the capacity holds them.
+    unsafe { y.set_len(len) };
+    y
+}
+
 /// `y = x W^T + b` for the `rows` rows of `x` (row-major `[rows, in]`), into `y`
-/// (`[rows, out]`, overwritten); `fma` for the AVX2/FMA kernel where the CPU has them.
-pub(crate) fn affine(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32], fma: bool) {
+/// (`[rows, out]`, every entry written, none read); `fma` for the AVX2/FMA kernel where the
+/// CPU has them.
+pub(crate) fn affine(
+    x: &[f32],
+    rows: usize,
+    w: &Panels,
+    bias: &[f32],
+    y: &mut [MaybeUninit<f32>],
+    fma: bool,
+) {
     assert_eq!(x.len(), rows * w.inner, "x is [rows, in]");
     assert_eq!(y.len(), rows * w.outputs, "y is [rows, out]");
     assert_eq!(bias.len(), w.outputs, "a bias per output");
@@ -63,7 +84,7 @@ pub(crate) fn affine(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [
 }
 
 /// [`affine`] in plain code, the order of the wide kernel.
-fn plain(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32]) {
+fn plain(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [MaybeUninit<f32>]) {
     let (k_n, n) = (w.inner, w.outputs);
     for p in 0..n.div_ceil(PANEL) {
         let panel = w.panel(p);
@@ -78,7 +99,7 @@ fn plain(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32]) {
                 }
             }
             for c in 0..cols {
-                y[r * n + p * PANEL + c] = acc[c] + bias[p * PANEL + c];
+                y[r * n + p * PANEL + c] = MaybeUninit::new(acc[c] + bias[p * PANEL + c]);
             }
         }
     }
@@ -88,9 +109,16 @@ fn plain(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32]) {
 mod wide {
     use super::{Panels, PANEL, ROWS};
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
 
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn affine(x: &[f32], rows: usize, w: &Panels, bias: &[f32], y: &mut [f32]) {
+    pub(super) fn affine(
+        x: &[f32],
+        rows: usize,
+        w: &Panels,
+        bias: &[f32],
+        y: &mut [MaybeUninit<f32>],
+    ) {
         let n = w.outputs;
         for p in 0..n.div_ceil(PANEL) {
             let panel = w.panel(p);
@@ -123,7 +151,7 @@ mod wide {
         p: usize,
         panel: &[f32],
         bias: &[f32],
-        y: &mut [f32],
+        y: &mut [MaybeUninit<f32>],
     ) {
         let (k_n, n) = (w.inner, w.outputs);
         let xp = x.as_ptr().add(r0 * k_n);
@@ -143,7 +171,7 @@ mod wide {
         for (i, a) in acc.iter().enumerate() {
             let out = &mut y[(r0 + i) * n + p * PANEL..][..cols];
             if cols == PANEL {
-                let o = out.as_mut_ptr();
+                let o = out.as_mut_ptr().cast::<f32>();
                 _mm256_storeu_ps(o, _mm256_add_ps(a[0], _mm256_loadu_ps(bias.as_ptr())));
                 _mm256_storeu_ps(
                     o.add(8),
@@ -154,7 +182,7 @@ mod wide {
                 _mm256_storeu_ps(lanes.as_mut_ptr(), a[0]);
                 _mm256_storeu_ps(lanes.as_mut_ptr().add(8), a[1]);
                 for c in 0..cols {
-                    out[c] = lanes[c] + bias[c];
+                    out[c] = MaybeUninit::new(lanes[c] + bias[c]);
                 }
             }
         }
@@ -176,10 +204,11 @@ mod tests {
             let wt = Array2::from_shape_vec((inner, outputs), uniform(inner * outputs, 2)).unwrap();
             let bias = uniform(outputs, 3);
             let panels = Panels::pack(&wt);
-            let mut y = vec![0.0f32; rows * outputs];
-            affine(&x, rows, &panels, &bias, &mut y, true);
-            let mut y_plain = vec![0.0f32; rows * outputs];
+            let y = affine_new(&x, rows, &panels, &bias, true);
+            let mut y_plain = vec![MaybeUninit::new(f32::NAN); rows * outputs];
             plain(&x, rows, &panels, &bias, &mut y_plain);
+            // SAFETY: every entry was initialised (to NaN) before `plain` wrote it.
+            let y_plain: Vec<f32> = y_plain.iter().map(|v| unsafe { v.assume_init() }).collect();
             for r in 0..rows {
                 for c in 0..outputs {
                     let want: f64 = (0..inner)
