@@ -65,22 +65,23 @@ const LN_EPS: f32 = 1e-5;
 /// Rows per part below which a pass is not split.
 const MIN_ROWS_PER_PART: usize = 16;
 
+/// TT's LayerNorm of every row of `x`, into a new array (written once, not copied from `x`
+/// first).
 fn layer_norm(x: &Array2<f32>, n: &Norm) -> Array2<f32> {
-    let mut out = x.clone();
-    let e = x.ncols();
-    for row in out
-        .as_slice_mut()
-        .expect("standard layout")
-        .chunks_exact_mut(e)
-    {
+    let (rows, e) = x.dim();
+    let mut out = Vec::with_capacity(rows * e);
+    for row in x.as_slice().expect("standard layout").chunks_exact(e) {
         let mean = lane_sum(row.iter().copied()) / e as f32;
         let var = lane_sum(row.iter().map(|v| (v - mean) * (v - mean))) / e as f32;
         let inv = 1.0 / (var + LN_EPS).sqrt();
-        for ((v, w), b) in row.iter_mut().zip(&n.weight).zip(&n.bias) {
-            *v = (*v - mean) * inv * w + b;
-        }
+        out.extend(
+            row.iter()
+                .zip(&n.weight)
+                .zip(&n.bias)
+                .map(|((v, w), b)| (v - mean) * inv * w + b),
+        );
     }
-    out
+    Array2::from_shape_vec((rows, e), out).expect("rows x width")
 }
 
 /// `sum(values)` in eight interleaved partial sums, added up in a fixed order at the end: the
@@ -558,6 +559,9 @@ pub(crate) fn forward(
             let seg = &mut tree.segs[it.seg];
             let n = seg.tokens.len() - it.start;
             for (l, qkv) in out.qkv.iter().enumerate() {
+                // One allocation for a re-fill's tokens, not one per doubling.
+                seg.keys[l].reserve(n * d.embd);
+                seg.values[l].reserve(n * d.embd);
                 for r in qkv.outer_iter().skip(row).take(n) {
                     let r = r.to_slice().expect("standard layout");
                     seg.keys[l].extend_from_slice(&r[d.embd..2 * d.embd]);
