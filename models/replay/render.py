@@ -1,7 +1,9 @@
 """Renders a recorded episode as an animated GIF with MuJoCo's offscreen renderer.
 
 The record's start state is set and its actions are stepped in Gymnasium (as `replay.verify`
-does), drawing a frame every `--every` steps with Gymnasium's tracking camera. The renderer
+does), drawing a frame every `--every` steps with the model's `track` camera, which follows the
+body's centre of mass (Gymnasium's default view stays where the episode starts, and a running
+cheetah leaves it within a few dozen steps). The renderer
 needs an OpenGL context without a display: EGL by default (`MUJOCO_GL=egl`, Mesa's, which
 `scripts/setup.sh` installs), or `MUJOCO_GL=osmesa`.
 
@@ -67,14 +69,20 @@ def median_record(records: list[dict], dataset: str, decoder: str) -> dict:
     return cell[(len(cell) - 1) // 2]
 
 
+def render_env(record: dict, size: int) -> gym.Env:
+    """The record's environment, rendering `size` x `size` frames through the `track` camera."""
+    return gym.make(record["env"], max_episode_steps=int(record["episode_length"]),
+                    render_mode="rgb_array", width=size, height=size, camera_name="track",
+                    disable_env_checker=True)
+
+
 def frames(record: dict, every: int, size: int) -> list[np.ndarray]:
     """The episode's frames, one every `every` steps, the start state first."""
     rep = record.get("replay")
     if not rep:
         raise ValueError(f"run {record['run_id']}: the record holds no replay (made before "
                          "records kept their actions)")
-    env = gym.make(record["env"], max_episode_steps=int(record["episode_length"]),
-                   render_mode="rgb_array", width=size, height=size, disable_env_checker=True)
+    env = render_env(record, size)
     try:
         start(env, rep)
         out = [env.render()]

@@ -104,6 +104,27 @@ def test_render_draws_the_replayed_episode(tmp_path):
     assert Image.open(tmp_path / "a.gif").n_frames == len(images)
 
 
+@pytest.mark.parametrize("env_id", ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"])
+def test_render_follows_the_body_with_the_track_camera(env_id):
+    """Against the model file: the renderer draws through the camera named `track` (mode
+    trackcom in Gymnasium's XML), not the free camera fixed where the episode starts."""
+    import mujoco
+
+    from replay.render import render_env
+
+    env = render_env(make_record(env_id=env_id, steps=1), size=32)
+    try:
+        model = env.unwrapped.model
+        track = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
+        assert track != -1
+        assert model.cam_mode[track] == mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+        env.reset(seed=0)
+        env.render()
+        assert env.unwrapped.mujoco_renderer.camera_id == track
+    finally:
+        env.close()
+
+
 def test_render_refuses_a_record_without_replay():
     from replay.render import frames
 
