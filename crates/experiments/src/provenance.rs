@@ -23,7 +23,11 @@ pub const DIRTY_HASH_HEX: usize = 12;
 ///
 /// Changes under `outputs` (the experiment's own output directory: its manifest, records and
 /// locks, rewritten by the run itself and by concurrent shards) neither make the tree dirty nor
-/// enter the hash; a path outside the repository is ignored.
+/// enter the hash; a path outside the repository is ignored. Neither do changes inside any
+/// other experiment's output directory in the checkout (a directory holding a `manifest.json`
+/// file and a `records` folder, as `pbs run` writes them): records are results, not code, so
+/// running one experiment after another from a checkout does not mark the second's records
+/// dirty with the first's uncommitted ones.
 pub fn git_commit(dir: &Path, outputs: &[&Path]) -> String {
     let dir = if dir.as_os_str().is_empty() {
         Path::new(".")
@@ -70,6 +74,12 @@ fn changes_hash(dir: &Path, outputs: &[&Path]) -> Option<Option<String>> {
     let top = checkout_top(dir)?;
     let mut pathspec = vec![".".to_string()];
     pathspec.extend(excludes(&top, outputs));
+    let changed = changed_names(&top, &pathspec)?;
+    pathspec.extend(
+        output_dirs_holding(&top, &changed)
+            .into_iter()
+            .map(|d| format!(":(exclude,literal){}", d.display())),
+    );
     let pathspec: Vec<&str> = pathspec.iter().map(String::as_str).collect();
     // Options that make the diff text independent of the user's diff settings.
     let diff_args = [
@@ -110,6 +120,44 @@ fn changes_hash(dir: &Path, outputs: &[&Path]) -> Option<Option<String>> {
             .map(|b| format!("{b:02x}"))
             .collect(),
     ))
+}
+
+/// The paths (relative to `top`) of the tracked files that differ from HEAD and of the
+/// untracked, not ignored files, within `pathspec`.
+fn changed_names(top: &Path, pathspec: &[String]) -> Option<Vec<PathBuf>> {
+    let pathspec: Vec<&str> = pathspec.iter().map(String::as_str).collect();
+    let diff = ["diff", "HEAD", "--name-only", "-z", "--no-renames", "--"];
+    let ls = ["ls-files", "-z", "--others", "--exclude-standard", "--"];
+    let mut names = git(top, &[&diff[..], &pathspec].concat())?;
+    names.push(0);
+    names.extend(git(top, &[&ls[..], &pathspec].concat())?);
+    Some(
+        names
+            .split(|&b| b == 0)
+            .filter(|n| !n.is_empty())
+            .map(path_of)
+            .collect(),
+    )
+}
+
+/// The experiment output directories (relative to `top`, never `top` itself) that hold any of
+/// `names`: each name's nearest enclosing directory with a `manifest.json` file and a `records`
+/// folder.
+fn output_dirs_holding(top: &Path, names: &[PathBuf]) -> std::collections::BTreeSet<PathBuf> {
+    let is_output = |d: &Path| {
+        let abs = top.join(d);
+        abs.join("manifest.json").is_file() && abs.join("records").is_dir()
+    };
+    names
+        .iter()
+        .filter_map(|n| {
+            n.ancestors()
+                .skip(1)
+                .filter(|d| !d.as_os_str().is_empty())
+                .find(|d| is_output(d))
+                .map(Path::to_path_buf)
+        })
+        .collect()
 }
 
 /// `:(exclude)` pathspecs (relative to `top`, no wildcards) of the outputs inside the repository.

@@ -1,5 +1,5 @@
 //! The commit recorded with every result: `-dirty` when tracked files differ from HEAD, except
-//! the experiment's own outputs (checked against a real git repository made here).
+//! the outputs of experiments (checked against a real git repository made here).
 
 mod common;
 
@@ -69,6 +69,43 @@ fn own_outputs_do_not_make_the_tree_dirty() {
     // A changed config is code: dirty whatever the outputs.
     std::fs::write(config_dir.join("exp.toml"), "name = \"changed\"\n").unwrap();
     assert!(git_commit(&config_dir, &[&output]).starts_with(&format!("{head}-dirty-")));
+}
+
+#[test]
+fn other_experiments_outputs_do_not_make_the_tree_dirty() {
+    // Against git's own view of the tree: stage (c)'s uncommitted records, then stage (b) run
+    // from the same checkout. Its commit stays clean while the only changes are inside output
+    // directories (a manifest.json beside a records folder), and turns dirty for anything else.
+    let repo = repository_with_config("provenance-others");
+    std::fs::create_dir_all(repo.join("results/done/records")).unwrap();
+    std::fs::write(repo.join("results/done/manifest.json"), "{}\n").unwrap();
+    std::fs::write(repo.join("results/done/records/a.jsonl"), "{}\n").unwrap();
+    git(&repo, &["add", "."]);
+    git(&repo, &["commit", "-q", "-m", "init"]);
+    let head = git(&repo, &["rev-parse", "HEAD"]);
+    let config_dir = repo.join("experiments");
+    let output = repo.join("results/exp");
+
+    // Another experiment's new, untracked output directory and a tracked one's new records.
+    std::fs::create_dir_all(repo.join("results/other/records")).unwrap();
+    std::fs::write(repo.join("results/other/manifest.json"), "{}\n").unwrap();
+    std::fs::write(repo.join("results/other/records/s.jsonl"), "{\"x\": 1}\n").unwrap();
+    std::fs::write(repo.join("results/done/records/a.jsonl"), "{}\n{}\n").unwrap();
+    std::fs::write(repo.join("results/done/records/b.jsonl"), "{}\n").unwrap();
+    assert!(
+        !git(&repo, &["status", "--porcelain"]).is_empty(),
+        "git sees changes"
+    );
+    assert_eq!(git_commit(&config_dir, &[&output]), head, "outputs only");
+
+    // A `records` folder without a manifest beside it is not an output directory.
+    std::fs::create_dir_all(repo.join("src/records")).unwrap();
+    std::fs::write(repo.join("src/records/code.rs"), "fn f() {}\n").unwrap();
+    let dirty = git_commit(&config_dir, &[&output]);
+    assert!(dirty.starts_with(&format!("{head}-dirty-")), "{dirty}");
+    // The hash covers that file, not the outputs: more records leave it as it is.
+    std::fs::write(repo.join("results/other/records/t.jsonl"), "{}\n").unwrap();
+    assert_eq!(git_commit(&config_dir, &[&output]), dirty);
 }
 
 #[test]
