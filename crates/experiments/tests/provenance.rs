@@ -31,6 +31,13 @@ fn git(dir: &Path, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
+/// Commits everything in `repo` and returns the new HEAD.
+fn commit_all(repo: &Path) -> String {
+    git(repo, &["add", "."]);
+    git(repo, &["commit", "-q", "-m", "init"]);
+    git(repo, &["rev-parse", "HEAD"])
+}
+
 /// A new git repository named `name` holding `experiments/exp.toml` (not committed).
 fn repository_with_config(name: &str) -> std::path::PathBuf {
     let repo = scratch(name);
@@ -45,9 +52,7 @@ fn own_outputs_do_not_make_the_tree_dirty() {
     let repo = repository_with_config("provenance");
     std::fs::create_dir_all(repo.join("results/exp")).unwrap();
     std::fs::write(repo.join("results/exp/manifest.json"), "{}\n").unwrap();
-    git(&repo, &["add", "."]);
-    git(&repo, &["commit", "-q", "-m", "init"]);
-    let head = git(&repo, &["rev-parse", "HEAD"]);
+    let head = commit_all(&repo);
     let config_dir = repo.join("experiments");
     let output = repo.join("results/exp");
 
@@ -80,9 +85,7 @@ fn other_experiments_outputs_do_not_make_the_tree_dirty() {
     std::fs::create_dir_all(repo.join("results/done/records")).unwrap();
     std::fs::write(repo.join("results/done/manifest.json"), "{}\n").unwrap();
     std::fs::write(repo.join("results/done/records/a.jsonl"), "{}\n").unwrap();
-    git(&repo, &["add", "."]);
-    git(&repo, &["commit", "-q", "-m", "init"]);
-    let head = git(&repo, &["rev-parse", "HEAD"]);
+    let head = commit_all(&repo);
     let config_dir = repo.join("experiments");
     let output = repo.join("results/exp");
 
