@@ -33,6 +33,11 @@ pub struct RunArgs {
     /// (default: the cores divided among the episodes at once). Recorded in every record.
     #[arg(long)]
     intra_threads: Option<std::num::NonZeroUsize>,
+    /// Start no episode once this long has passed (e.g. `2h30m`, `90m`); running episodes
+    /// finish and are recorded, the rest stay pending for the next `pbs run`. For a batch
+    /// job's or a session's wall-clock limit: set it to the limit less the longest episode.
+    #[arg(long, value_name = "DURATION", value_parser = humantime::parse_duration)]
+    stop_starting_after: Option<std::time::Duration>,
 }
 
 /// Arguments of `pbs dry-run`.
@@ -76,6 +81,7 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
             datasets: args.datasets,
             decoders: args.decoders,
             max_seeds: args.max_seeds,
+            stop_starting_after: args.stop_starting_after,
         },
     )
     .with_context(|| format!("running {}", args.config.display()))?;
@@ -87,6 +93,12 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
         summary.completed,
         exp.output.display()
     );
+    if summary.not_started > 0 {
+        println!(
+            "{} runs not started (--stop-starting-after passed); run the same command again to continue",
+            summary.not_started
+        );
+    }
     Ok(())
 }
 

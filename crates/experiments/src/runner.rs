@@ -6,7 +6,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -44,6 +44,10 @@ pub struct RunOptions {
     pub decoders: Vec<String>,
     /// Only each decoder entry's first this many seeds (e.g. a stage of 10 of 30); `None` = all.
     pub max_seeds: Option<usize>,
+    /// Start no episode once this long has passed since the invocation began; episodes
+    /// already running finish and are recorded, the rest stay pending for the next
+    /// invocation (e.g. a batch job's or a session's wall-clock limit). `None` = no limit.
+    pub stop_starting_after: Option<Duration>,
     /// Progress bars.
     pub progress: Progress,
 }
@@ -57,6 +61,8 @@ pub struct RunSummary {
     pub skipped: usize,
     /// Finished by this invocation.
     pub completed: usize,
+    /// Left pending because [`RunOptions::stop_starting_after`] had passed.
+    pub not_started: usize,
     /// The records file written (if any record was).
     pub records_file: Option<PathBuf>,
 }
@@ -111,6 +117,11 @@ pub fn run(
     let store_error: Mutex<Option<StoreError>> = Mutex::new(None);
     let completed = AtomicUsize::new(0);
     let started = Instant::now();
+    let past_start_limit = || {
+        options
+            .stop_starting_after
+            .is_some_and(|limit| started.elapsed() >= limit)
+    };
     let threads = options
         .threads
         .unwrap_or(exp.threads)
@@ -120,7 +131,7 @@ pub fn run(
     std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| loop {
-                if stop.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) || past_start_limit() {
                     break;
                 }
                 let i = next.fetch_add(1, Ordering::Relaxed);
@@ -199,11 +210,20 @@ pub fn run(
             first_error: msg.clone(),
         });
     }
+    let not_started = pending.len().saturating_sub(next.into_inner());
+    if not_started > 0 {
+        tracing::info!(
+            experiment = %exp.name,
+            not_started,
+            "stopped starting episodes (--stop-starting-after); run again to continue"
+        );
+    }
     let writer = writer.into_inner().expect("writer lock");
     Ok(RunSummary {
         total: mine.len(),
         skipped,
         completed,
+        not_started,
         records_file: (completed > 0).then(|| writer.path().to_path_buf()),
     })
 }

@@ -380,3 +380,74 @@ fn a_decoder_and_seed_selection_runs_one_stage() {
         "{msg}"
     );
 }
+
+/// BASE with every step sleeping `ms`, so an episode takes at least 20 * `ms`.
+fn slowed(ms: u32) -> String {
+    BASE.replace(
+        "params = { beam_width = 4 }",
+        &format!("params = {{ beam_width = 4, delay_ms = {ms} }}"),
+    )
+    .replace(
+        "backend = \"clarabel\"",
+        &format!("backend = \"clarabel\"\ndelay_ms = {ms}"),
+    )
+}
+
+#[test]
+fn a_start_limit_of_zero_starts_nothing_and_loses_nothing() {
+    // Compared against the run without a limit: it must then do all 42 runs itself.
+    let dir = scratch("start-limit-zero");
+    let exp = experiments::load(&setup(&dir, BASE), validators()).unwrap();
+    let limited = RunOptions {
+        stop_starting_after: Some(Duration::ZERO),
+        ..quiet()
+    };
+    let s = experiments::run(&exp, &SyntheticRunner, &limited).unwrap();
+    assert_eq!((s.total, s.completed, s.not_started), (42, 0, 42));
+    assert!(s.records_file.is_none());
+    let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!((s.skipped, s.completed, s.not_started), (0, 42, 0));
+}
+
+#[test]
+fn a_start_limit_lets_running_episodes_finish_and_the_next_run_does_the_rest() {
+    // 42 episodes of at least 200 ms on 2 threads need at least 4.2 s; the limit of 1 s
+    // stops the run part-way. Every episode it started must be recorded whole, and the
+    // records of both invocations together must equal an unlimited run's, run id by run id.
+    let dir = scratch("start-limit");
+    let exp = experiments::load(&setup(&dir, &slowed(10)), validators()).unwrap();
+    let limited = RunOptions {
+        stop_starting_after: Some(Duration::from_secs(1)),
+        ..quiet()
+    };
+    let first = experiments::run(&exp, &SyntheticRunner, &limited).unwrap();
+    assert!(first.not_started > 0, "{first:?}");
+    assert_eq!(first.completed + first.not_started, 42, "{first:?}");
+    let after_first = raw_counts(&exp.output);
+    assert_eq!(after_first.len(), first.completed);
+    let second = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
+    assert_eq!(
+        (second.skipped, second.completed, second.not_started),
+        (first.completed, first.not_started, 0)
+    );
+    let counts = raw_counts(&exp.output);
+    assert_eq!(counts.len(), 42);
+    assert!(counts.values().all(|&c| c == 1));
+
+    let whole = scratch("start-limit-whole");
+    let reference = experiments::load(&setup(&whole, &slowed(10)), validators()).unwrap();
+    experiments::run(&reference, &SyntheticRunner, &quiet()).unwrap();
+    let split = experiments::store::read_all(&exp.output).unwrap();
+    let unsplit = experiments::store::read_all(&reference.output).unwrap();
+    assert_eq!(
+        split.keys().collect::<Vec<_>>(),
+        unsplit.keys().collect::<Vec<_>>()
+    );
+    for (id, rec) in &split {
+        assert_eq!(
+            rec.record.raw_return.to_bits(),
+            unsplit[id].record.raw_return.to_bits(),
+            "{id}"
+        );
+    }
+}
