@@ -378,6 +378,35 @@ fn slurm_script_runs_the_shards() {
     // Tasks need no environment from the submitting shell.
     assert!(body.contains("ORT_DYLIB_PATH=/"), "{body}");
     assert!(body.contains("PBS_GYM_ASSETS=/"), "{body}");
+    assert!(!body.contains("--stop-starting-after"), "{body}");
+    let limited = pbs(&[
+        "slurm",
+        cfg.to_str().unwrap(),
+        "--shards",
+        "3",
+        "--script",
+        script.to_str().unwrap(),
+        "--stop-starting-after",
+        "3h30m",
+    ]);
+    assert!(limited.status.success(), "{}", text(&limited));
+    let body = std::fs::read_to_string(&script).unwrap();
+    assert!(
+        body.contains("run ") && body.contains(" --stop-starting-after 3h30m --shard"),
+        "{body}"
+    );
+    let bad = pbs(&[
+        "slurm",
+        cfg.to_str().unwrap(),
+        "--shards",
+        "3",
+        "--script",
+        script.to_str().unwrap(),
+        "--stop-starting-after",
+        "soon",
+    ]);
+    assert!(!bad.status.success(), "{}", text(&bad));
+    assert!(text(&bad).contains("stop-starting-after"), "{}", text(&bad));
     let zero = pbs(&[
         "slurm",
         cfg.to_str().unwrap(),

@@ -26,6 +26,15 @@ pub struct SlurmArgs {
     /// At most this many tasks at once.
     #[arg(long)]
     max_parallel: Option<u64>,
+    /// Passed to every task's `pbs run` (e.g. `3h30m` under a `--time` of four hours): a task
+    /// starts no episode past it, so the time limit cuts no episode off.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_word)]
+    stop_starting_after: Option<String>,
+}
+
+/// Checks a duration the way `pbs run` will parse it, keeping the text for the script.
+fn parse_duration_word(s: &str) -> Result<String, humantime::DurationError> {
+    humantime::parse_duration(s).map(|_| s.to_string())
 }
 
 /// Validates the config (so a bad one fails here, not in every array task) and writes the script.
@@ -44,6 +53,9 @@ pub fn run(args: SlurmArgs, registry: &Registry) -> anyhow::Result<()> {
         "run".into(),
         config.display().to_string(),
     ]);
+    if let Some(limit) = args.stop_starting_after {
+        command.extend(["--stop-starting-after".into(), limit]);
+    }
     let mut options = SlurmOptions::for_experiment(&exp, args.shards.get(), command);
     options.partition = args.partition;
     options.time = args.time;
