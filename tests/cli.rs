@@ -362,16 +362,23 @@ fn slurm_script_runs_the_shards() {
     let dir = scratch("slurm");
     let cfg = config(&dir, "sl", "");
     let script = dir.join("job.sh");
-    let out = pbs(&[
-        "slurm",
-        cfg.to_str().unwrap(),
-        "--shards",
-        "3",
-        "--script",
-        script.to_str().unwrap(),
-    ]);
+    // `pbs slurm CONFIG --shards N --script job.sh EXTRA...`, and the script it wrote.
+    let slurm = |shards: &str, extra: &[&str]| {
+        let mut args = vec![
+            "slurm",
+            cfg.to_str().unwrap(),
+            "--shards",
+            shards,
+            "--script",
+            script.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = pbs(&args);
+        let body = std::fs::read_to_string(&script).unwrap_or_default();
+        (out, body)
+    };
+    let (out, body) = slurm("3", &[]);
     assert!(out.status.success(), "{}", text(&out));
-    let body = std::fs::read_to_string(&script).unwrap();
     assert!(body.contains("--array=0-2"), "{body}");
     assert!(body.contains(&cfg.display().to_string()), "{body}");
     assert!(body.contains("SLURM_ARRAY_TASK_ID"), "{body}");
@@ -379,42 +386,16 @@ fn slurm_script_runs_the_shards() {
     assert!(body.contains("ORT_DYLIB_PATH=/"), "{body}");
     assert!(body.contains("PBS_GYM_ASSETS=/"), "{body}");
     assert!(!body.contains("--stop-starting-after"), "{body}");
-    let limited = pbs(&[
-        "slurm",
-        cfg.to_str().unwrap(),
-        "--shards",
-        "3",
-        "--script",
-        script.to_str().unwrap(),
-        "--stop-starting-after",
-        "3h30m",
-    ]);
+    let (limited, body) = slurm("3", &["--stop-starting-after", "3h30m"]);
     assert!(limited.status.success(), "{}", text(&limited));
-    let body = std::fs::read_to_string(&script).unwrap();
     assert!(
         body.contains("run ") && body.contains(" --stop-starting-after 3h30m --shard"),
         "{body}"
     );
-    let bad = pbs(&[
-        "slurm",
-        cfg.to_str().unwrap(),
-        "--shards",
-        "3",
-        "--script",
-        script.to_str().unwrap(),
-        "--stop-starting-after",
-        "soon",
-    ]);
+    let (bad, _) = slurm("3", &["--stop-starting-after", "soon"]);
     assert!(!bad.status.success(), "{}", text(&bad));
     assert!(text(&bad).contains("stop-starting-after"), "{}", text(&bad));
-    let zero = pbs(&[
-        "slurm",
-        cfg.to_str().unwrap(),
-        "--shards",
-        "0",
-        "--script",
-        script.to_str().unwrap(),
-    ]);
+    let (zero, _) = slurm("0", &[]);
     assert!(!zero.status.success(), "{}", text(&zero));
 }
 
