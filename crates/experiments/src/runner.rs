@@ -63,8 +63,9 @@ pub struct RunSummary {
     pub completed: usize,
     /// Left pending because [`RunOptions::stop_starting_after`] had passed.
     pub not_started: usize,
-    /// The records file written (if any record was).
-    pub records_file: Option<PathBuf>,
+    /// The records files written, in order: none when no record was, several when records
+    /// passed [`crate::store::MAX_RECORDS_FILE_BYTES`].
+    pub records_files: Vec<PathBuf>,
 }
 
 /// Runs every unfinished episode of `exp` (in `options.shard`) with `runner`.
@@ -224,7 +225,7 @@ pub fn run(
         skipped,
         completed,
         not_started,
-        records_file: (completed > 0).then(|| writer.path().to_path_buf()),
+        records_files: writer.files().to_vec(),
     })
 }
 

@@ -1,5 +1,5 @@
-//! The result store: JSON Lines under `<output>/records/`, one file per writing process, each
-//! record appended with one `write` and an `fsync` (`File::sync_all`) as its episode ends; the
+//! The result store: JSON Lines under `<output>/records/`, files of their own per writing
+//! process (a new one before a file passes [`MAX_RECORDS_FILE_BYTES`]), each record appended with one `write` and an `fsync` (`File::sync_all`) as its episode ends; the
 //! directory is synced when a records file is created. A process killed mid-write leaves at most
 //! one torn last line in its own file; readers drop it (with a warning) and the run reruns.
 
@@ -22,10 +22,27 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     }
 }
 
-/// Appends records durably to a file of its own.
+/// The size a records file stays under: a writer whose next record would take its file past it
+/// begins a new file, so results directories stay committable (well below the 50 MB at which
+/// common git hosts warn). A single record larger than this still gets a file of its own.
+pub const MAX_RECORDS_FILE_BYTES: u64 = 16 * 1024 * 1024;
+
+/// Appends records durably to files of its own, beginning a new file before one passes its
+/// size limit ([`MAX_RECORDS_FILE_BYTES`] by default).
 pub struct RecordWriter {
+    /// `<output>/records`.
+    dir: PathBuf,
+    /// `{tag}-{pid}-{nanos}`: every file of this writer starts with it.
+    stem: String,
+    /// Files begun so far (the first has no part suffix).
+    parts: u32,
     path: PathBuf,
     file: Option<File>,
+    /// Every file created so far, in order.
+    created: Vec<PathBuf>,
+    /// Bytes in the current file.
+    written: u64,
+    limit: u64,
 }
 
 impl RecordWriter {
@@ -33,19 +50,37 @@ impl RecordWriter {
     /// process id and start time, so concurrent or successive processes never share a file.
     /// The file is created on the first record.
     pub fn new(output: &Path, tag: &str) -> Self {
+        Self::with_limit(output, tag, MAX_RECORDS_FILE_BYTES)
+    }
+
+    /// [`RecordWriter::new`] with files kept under `limit` bytes: the second file of the
+    /// writer is `{tag}-{pid}-{nanos}-part2.jsonl`, and so on.
+    pub fn with_limit(output: &Path, tag: &str, limit: u64) -> Self {
         let nanos = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
-        let name = format!("{tag}-{}-{nanos}.jsonl", std::process::id());
+        let stem = format!("{tag}-{}-{nanos}", std::process::id());
+        let dir = output.join(RECORDS_DIR);
         RecordWriter {
-            path: output.join(RECORDS_DIR).join(name),
+            path: dir.join(format!("{stem}.jsonl")),
+            dir,
+            stem,
+            parts: 1,
             file: None,
+            created: Vec::new(),
+            written: 0,
+            limit,
         }
     }
 
-    /// The file this writer appends to.
+    /// The file this writer appends to now (its last, when it has begun several).
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Every file this writer has created, in order (none before its first record).
+    pub fn files(&self) -> &[PathBuf] {
+        &self.created
     }
 
     /// Writes one record as one line with a single write, then syncs it to disk.
@@ -55,23 +90,32 @@ impl RecordWriter {
             reason: e.to_string(),
         })?;
         line.push('\n');
+        if self.file.is_some() && self.written + line.len() as u64 > self.limit {
+            self.parts += 1;
+            self.path = self
+                .dir
+                .join(format!("{}-part{}.jsonl", self.stem, self.parts));
+            self.file = None;
+            self.written = 0;
+        }
         if self.file.is_none() {
-            let dir = self.path.parent().unwrap_or(Path::new("."));
-            std::fs::create_dir_all(dir).map_err(io(dir))?;
+            std::fs::create_dir_all(&self.dir).map_err(io(&self.dir))?;
             let f = OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(&self.path)
                 .map_err(io(&self.path))?;
             // Make the new directory entry itself durable.
-            sync_dir(dir).map_err(io(dir))?;
+            sync_dir(&self.dir).map_err(io(&self.dir))?;
             self.file = Some(f);
+            self.created.push(self.path.clone());
         }
         let f = self.file.as_mut().expect("opened above");
         f.write_all(line.as_bytes()).map_err(io(&self.path))?;
         // Data and metadata (the file's new length) reach the disk before the episode counts
         // as done.
         f.sync_all().map_err(io(&self.path))?;
+        self.written += line.len() as u64;
         Ok(())
     }
 }

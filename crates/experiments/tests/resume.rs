@@ -404,7 +404,7 @@ fn a_start_limit_of_zero_starts_nothing_and_loses_nothing() {
     };
     let s = experiments::run(&exp, &SyntheticRunner, &limited).unwrap();
     assert_eq!((s.total, s.completed, s.not_started), (42, 0, 42));
-    assert!(s.records_file.is_none());
+    assert!(s.records_files.is_empty());
     let s = experiments::run(&exp, &SyntheticRunner, &quiet()).unwrap();
     assert_eq!((s.skipped, s.completed, s.not_started), (0, 42, 0));
 }
