@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{ExperimentError, StoreError};
 use crate::manifest::{legacy_ids, write_atomic};
 use crate::record::EpisodeRecord;
-use crate::store::{add_as, read_all, StoredRecord, RECORDS_DIR};
+use crate::store::{add_as, read_all, StoredRecord, MAX_RECORDS_FILE_BYTES, RECORDS_DIR};
 
 /// What a merge did.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -25,7 +25,19 @@ pub struct MergeSummary {
 /// directories' manifests pairs them. Idempotent: merging again adds nothing. The
 /// first input's `manifest.json` is copied when `output` has none. An input with a manifest
 /// and no `records/` (a shard that held no runs) adds nothing; one with neither is an error.
+/// The new records go into files under [`MAX_RECORDS_FILE_BYTES`] each, as a run writes them.
 pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, ExperimentError> {
+    merge_with_limit(inputs, output, MAX_RECORDS_FILE_BYTES)
+}
+
+/// [`merge`] with the new records' files kept under `limit` bytes: the first is
+/// `merged-{pid}-{n}.jsonl` (`n` the records the output held before), the next
+/// `merged-{pid}-{n}-part2.jsonl`, and so on. A record larger than `limit` gets a file of its own.
+pub fn merge_with_limit(
+    inputs: &[PathBuf],
+    output: &Path,
+    limit: u64,
+) -> Result<MergeSummary, ExperimentError> {
     let mut aliases = legacy_ids(output)?;
     for dir in inputs {
         aliases.extend(legacy_ids(dir)?);
@@ -54,18 +66,21 @@ pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, Experime
         .values()
         .filter(|s| !s.file.starts_with(output))
         .collect();
-    if !new.is_empty() {
-        let mut text = String::new();
-        for s in &new {
-            let line = serde_json::to_string(&s.record).map_err(|e| StoreError::Serialise {
-                run_id: s.record.run_id.clone(),
-                reason: e.to_string(),
-            })?;
-            text.push_str(&line);
-            text.push('\n');
-        }
-        let name = format!("merged-{}-{}.jsonl", std::process::id(), existing);
-        write_atomic(&output.join(RECORDS_DIR).join(name), &text)?;
+    let mut lines = Vec::with_capacity(new.len());
+    for s in &new {
+        let line = serde_json::to_string(&s.record).map_err(|e| StoreError::Serialise {
+            run_id: s.record.run_id.clone(),
+            reason: e.to_string(),
+        })?;
+        lines.push(line);
+    }
+    let stem = format!("merged-{}-{}", std::process::id(), existing);
+    for (i, text) in texts_under(&lines, limit).iter().enumerate() {
+        let name = match i {
+            0 => format!("{stem}.jsonl"),
+            _ => format!("{stem}-part{}.jsonl", i + 1),
+        };
+        write_atomic(&output.join(RECORDS_DIR).join(name), text)?;
     }
     let manifest = output.join("manifest.json");
     if !manifest.exists() {
@@ -86,4 +101,51 @@ pub fn merge(inputs: &[PathBuf], output: &Path) -> Result<MergeSummary, Experime
         added: new.len(),
         duplicates: seen + existing - all.len(),
     })
+}
+
+/// Groups `lines` in order into JSON Lines texts of at most `limit` bytes each (newlines
+/// included); a line longer than `limit` makes a text of its own.
+fn texts_under(lines: &[String], limit: u64) -> Vec<String> {
+    let mut texts: Vec<String> = Vec::new();
+    let mut current = String::new();
+    for line in lines {
+        if !current.is_empty() && (current.len() + line.len() + 1) as u64 > limit {
+            texts.push(std::mem::take(&mut current));
+        }
+        current.push_str(line);
+        current.push('\n');
+    }
+    if !current.is_empty() {
+        texts.push(current);
+    }
+    texts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::texts_under;
+
+    fn lines(lens: &[usize]) -> Vec<String> {
+        lens.iter().map(|&n| "x".repeat(n)).collect()
+    }
+
+    #[test]
+    fn texts_stay_under_the_limit_and_keep_every_line_in_order() {
+        let ls = lines(&[3, 3, 3, 1, 7]);
+        let texts = texts_under(&ls, 8);
+        assert_eq!(texts, ["xxx\nxxx\n", "xxx\nx\n", "xxxxxxx\n"]);
+        assert_eq!(
+            texts.concat(),
+            ls.iter().map(|l| format!("{l}\n")).collect::<String>()
+        );
+    }
+
+    #[test]
+    fn a_line_longer_than_the_limit_stands_alone() {
+        assert_eq!(
+            texts_under(&lines(&[2, 9, 2]), 4),
+            ["xx\n", "xxxxxxxxx\n", "xx\n"]
+        );
+        assert!(texts_under(&[], 4).is_empty());
+    }
 }

@@ -157,3 +157,35 @@ fn sharded_runs_can_share_one_output_directory() {
     let s = experiments::run(&exp, &SyntheticRunner, &opts(None)).unwrap();
     assert_eq!(s.completed, 0);
 }
+
+#[test]
+fn a_merge_keeps_its_files_under_the_size_limit() {
+    let whole_dir = scratch("whole-capped");
+    let whole = experiments::load(&setup(&whole_dir, BASE), validators()).unwrap();
+    experiments::run(&whole, &SyntheticRunner, &opts(None)).unwrap();
+    let a = experiments::store::read_all(&whole.output).unwrap();
+    let longest = a
+        .values()
+        .map(|s| serde_json::to_string(&s.record).unwrap().len() as u64 + 1)
+        .max()
+        .unwrap();
+    let limit = 4 * longest;
+    let merged = scratch("merged-capped").join("out");
+    let s =
+        experiments::merge::merge_with_limit(std::slice::from_ref(&whole.output), &merged, limit)
+            .unwrap();
+    assert_eq!((s.records, s.added), (42, 42));
+    let files = experiments::store::record_files(&merged).unwrap();
+    // Four records of at most `longest` bytes fit in each file: at least 42 / 4 files.
+    assert!(files.len() >= 11, "{} files", files.len());
+    for f in &files {
+        let len = std::fs::metadata(f).unwrap().len();
+        assert!(len <= limit, "{}: {len} > {limit}", f.display());
+    }
+    // Compared against the run as it wrote its records into one file.
+    let b = experiments::store::read_all(&merged).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (id, x) in &a {
+        assert_eq!(x.record, b[id].record, "run {id}");
+    }
+}
