@@ -1,5 +1,5 @@
 //! The [`Decoder`] trait: paper Alg. 1 (expand / score / prune) as three hooks, run by one
-//! shared search loop ([`crate::search::run`]).
+//! shared search loop (what the provided [`Decoder::plan`] runs).
 //!
 //! The loop owns everything that is the same for every decoder: driving the model, sampling
 //! action tokens through the decoder's filter chain, greedy reward/value tokens with their raw

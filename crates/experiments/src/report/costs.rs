@@ -26,7 +26,8 @@ pub struct CostRow {
     pub episodes: usize,
     /// Mean seconds per planning step.
     pub step_s: f64,
-    /// Mean seconds per step by component, in [`COMPONENTS`] order then the rest.
+    /// Mean seconds per step by component: model, scoring, solver, env and other first (those
+    /// present), then the rest in name order.
     pub components: Vec<(String, f64)>,
     /// Mean effective beam width.
     pub effective_beam_width: Option<f64>,
