@@ -2,9 +2,10 @@
 
 A record's code is identified when its `provenance.commit` is a clean commit (`<sha>`) or a
 commit with the hash of its changes (`<sha>-dirty-<12 hex>`), and its `versions.pbs_build`
-names the commit the binary was built from (`<sha>`, or `<sha>-dirty` when built with changes,
-which the commit's hash then identifies). Older records carry `unknown`, a bare `<sha>-dirty`
-(changes not recorded) or no `pbs_build`.
+names the commit the binary was built from (`<sha>`, or `<sha>-dirty-<12 hex>` with the hash of
+the changes to its code; builds before that hash was recorded say a bare `<sha>-dirty`, which the
+commit's hash then identifies when the binary was built in the config's checkout). Older records
+carry `unknown`, a bare `<sha>-dirty` commit (changes not recorded) or no `pbs_build`.
 
 Usage: python -m replay.provenance results/*/   (a Markdown table on stdout)
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 
 CLEAN = re.compile(r"^[0-9a-f]{40}$")
 HASHED = re.compile(r"^[0-9a-f]{40}-dirty-[0-9a-f]{12}$")
-BUILD = re.compile(r"^[0-9a-f]{40}(-dirty)?$")
+BUILD = re.compile(r"^[0-9a-f]{40}(-dirty(-[0-9a-f]{12})?)?$")
 
 
 def identified(record: dict) -> bool:

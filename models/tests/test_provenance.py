@@ -16,6 +16,7 @@ def rec(commit, build=SHA):
 def test_clean_and_hashed_commits_with_a_build_are_identified():
     assert identified(rec(SHA))
     assert identified(rec(SHA + "-dirty-0123456789ab", build=SHA + "-dirty"))
+    assert identified(rec(SHA, build=SHA + "-dirty-0123456789ab"))
 
 
 def test_unknown_bare_dirty_or_buildless_records_are_not():
@@ -23,6 +24,7 @@ def test_unknown_bare_dirty_or_buildless_records_are_not():
     assert not identified(rec(SHA + "-dirty"))
     assert not identified(rec(SHA, build=None))
     assert not identified(rec(SHA, build="unknown"))
+    assert not identified(rec(SHA, build=SHA + "-dirty-unknown"))
 
 
 def test_counts_read_a_results_directory(tmp_path):
