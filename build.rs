@@ -1,7 +1,8 @@
 //! Embeds the build id of the `pbs` binary into its records' provenance (`versions.pbs_build`):
 //! the commit it was built from, with a hash of any uncommitted changes to its code
-//! (`build/build_id.rs`). The config's checkout, which `provenance.commit` names, may be another
-//! commit, or no repository at all.
+//! (`build/build_id.rs`, with the `checkout-id` crate that also names a record's code). The
+//! config's checkout, which `provenance.commit` names, may be another commit, or no repository
+//! at all.
 
 #[path = "build/build_id.rs"]
 mod build_id;

@@ -10,7 +10,8 @@ use std::fs;
 use std::path::Path;
 use std::process::Command;
 
-use build_id::{build_id, watched_paths, HASH_HEX};
+use build_id::{build_id, watched_paths};
+use checkout_id::HASH_HEX;
 
 fn git(dir: &Path, args: &[&str]) -> String {
     let out = Command::new("git")
