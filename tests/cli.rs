@@ -216,6 +216,12 @@ fn run_is_deterministic_normalised_and_reported() {
         "{}",
         text(&again)
     );
+    // Nothing is left, and each cell is priced from its 2 finished episodes.
+    let est = pbs(&["estimate", a.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&est.stdout);
+    assert!(est.status.success(), "{}", text(&est));
+    assert!(said.contains("0 runs pending"), "{}", text(&est));
+    assert_eq!(said.matches("2 finished").count(), 2, "{}", text(&est));
     let (ra, rb) = (records(&dir.join("a")), records(&dir.join("b")));
     assert_eq!(ra.len(), 4);
     let family = locomotion::EnvFamily::HalfCheetah;

@@ -7,6 +7,7 @@ use std::io::IsTerminal;
 
 use decoders::Registry;
 
+mod estimate;
 mod load;
 mod merge;
 mod python;
@@ -34,6 +35,8 @@ enum Command {
     Run(run::RunArgs),
     /// Validate an experiment and list its runs without running them.
     DryRun(run::DryRunArgs),
+    /// Estimate the core-hours an experiment's pending runs take, from its finished episodes.
+    Estimate(estimate::EstimateArgs),
     /// Write Table 1, significance tests and plots from a results directory.
     Report(report::ReportArgs),
     /// Write a Slurm job-array script that runs an experiment in shards.
@@ -88,6 +91,7 @@ pub fn run(cli: Cli, registry: &Registry) -> anyhow::Result<()> {
     match cli.command {
         Command::Run(args) => run::run(args, registry),
         Command::DryRun(args) => run::dry_run(args, registry),
+        Command::Estimate(args) => estimate::run(args, registry),
         Command::Report(args) => report::run(args),
         Command::Slurm(args) => slurm::run(args, registry),
         Command::Merge(args) => merge::run(args),

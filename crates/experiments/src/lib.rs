@@ -42,6 +42,7 @@ mod checks;
 pub mod config;
 pub mod episode;
 pub mod error;
+pub mod estimate;
 pub mod location;
 pub mod manifest;
 pub mod merge;

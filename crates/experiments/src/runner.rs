@@ -308,7 +308,7 @@ pub fn dry_run_selected(
 
 /// Whether `done` holds a record of `run`, under its id or its legacy id (a record made before
 /// run ids hashed resolved params).
-fn is_done<T>(done: &BTreeMap<String, T>, run: &RunSpec) -> bool {
+pub(crate) fn is_done<T>(done: &BTreeMap<String, T>, run: &RunSpec) -> bool {
     done.contains_key(&run.run_id) || done.contains_key(&run.legacy_run_id)
 }
 
@@ -330,7 +330,7 @@ pub struct Selection<'a> {
 
 impl Selection<'_> {
     /// Whether `run` of `exp` is selected.
-    fn holds(&self, exp: &Experiment, run: &RunSpec) -> bool {
+    pub(crate) fn holds(&self, exp: &Experiment, run: &RunSpec) -> bool {
         let entry = exp.decoders.iter().find(|d| d.name == run.decoder);
         let seeds = entry.and_then(|d| d.seeds.as_ref()).unwrap_or(&exp.seeds);
         let seed_ok = self.max_seeds.is_none_or(|n| {
@@ -352,7 +352,7 @@ fn first_unknown(given: &[String], known: &[&str]) -> Option<(String, String)> {
 }
 
 /// Refuses a selected decoder name that no `[[decoder]]` of `exp` has.
-fn check_decoders(exp: &Experiment, decoders: &[String]) -> Result<(), ExperimentError> {
+pub(crate) fn check_decoders(exp: &Experiment, decoders: &[String]) -> Result<(), ExperimentError> {
     let known: Vec<&str> = exp.decoders.iter().map(|e| e.name.as_str()).collect();
     match first_unknown(decoders, &known) {
         Some((given, known)) => Err(ExperimentError::UnknownDecoder {
@@ -365,7 +365,7 @@ fn check_decoders(exp: &Experiment, decoders: &[String]) -> Result<(), Experimen
 }
 
 /// Refuses a selected dataset label that no `[[env]]` of `exp` has.
-fn check_datasets(exp: &Experiment, datasets: &[String]) -> Result<(), ExperimentError> {
+pub(crate) fn check_datasets(exp: &Experiment, datasets: &[String]) -> Result<(), ExperimentError> {
     let known: Vec<&str> = exp.envs.iter().map(|e| e.dataset.as_str()).collect();
     match first_unknown(datasets, &known) {
         Some((given, known)) => Err(ExperimentError::UnknownDataset {
