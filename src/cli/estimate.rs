@@ -3,26 +3,16 @@
 use std::path::PathBuf;
 
 use decoders::Registry;
-use experiments::runner::Selection;
-use experiments::Shard;
+
+use super::selection::SelectionArgs;
 
 /// Arguments of `pbs estimate`.
 #[derive(Debug, clap::Args)]
 pub struct EstimateArgs {
     /// Experiment file.
     config: PathBuf,
-    /// Only shard `i` of `n`.
-    #[arg(long)]
-    shard: Option<Shard>,
-    /// Only this dataset row (repeatable).
-    #[arg(long = "dataset", value_name = "LABEL")]
-    datasets: Vec<String>,
-    /// Only this decoder entry (repeatable).
-    #[arg(long = "decoder", value_name = "NAME")]
-    decoders: Vec<String>,
-    /// Only each decoder entry's first N seeds.
-    #[arg(long, value_name = "N")]
-    max_seeds: Option<usize>,
+    #[command(flatten)]
+    select: SelectionArgs,
     /// A results directory of short runs of the same cells (e.g. 20 steps each): prices the
     /// cells that have no finished episode yet, at its step times x the full episode length.
     #[arg(long, value_name = "DIR")]
@@ -34,12 +24,8 @@ pub fn run(args: EstimateArgs, registry: &Registry) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config, registry)?;
     let estimate = experiments::estimate::estimate(
         &exp,
-        args.shard,
-        &Selection {
-            datasets: &args.datasets,
-            decoders: &args.decoders,
-            max_seeds: args.max_seeds,
-        },
+        args.select.shard,
+        &args.select.selection(),
         args.step_times.as_deref(),
     )?;
     print!("{}", estimate.render());

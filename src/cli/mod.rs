@@ -14,6 +14,7 @@ mod python;
 mod render;
 mod report;
 mod run;
+mod selection;
 mod slurm;
 mod toy;
 mod verify;

@@ -4,8 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use decoders::Registry;
-use experiments::{Progress, RunOptions, Shard};
+use experiments::{Progress, RunOptions};
 
+use super::selection::SelectionArgs;
 use crate::runner::TaskRunner;
 
 /// Arguments of `pbs run`.
@@ -13,19 +14,8 @@ use crate::runner::TaskRunner;
 pub struct RunArgs {
     /// Experiment file (TOML, see docs/config-reference.md).
     config: PathBuf,
-    /// Run only shard `i` of `n` (e.g. `0/4`).
-    #[arg(long)]
-    shard: Option<Shard>,
-    /// Run only this dataset row (an `env.dataset` label; repeat for several), e.g. to finish
-    /// one row's seeds first.
-    #[arg(long = "dataset", value_name = "LABEL")]
-    datasets: Vec<String>,
-    /// Run only this decoder entry (a `decoder.name`; repeat for several), e.g. one stage.
-    #[arg(long = "decoder", value_name = "NAME")]
-    decoders: Vec<String>,
-    /// Run only each decoder entry's first N seeds (e.g. 10 of its 30 first).
-    #[arg(long, value_name = "N")]
-    max_seeds: Option<usize>,
+    #[command(flatten)]
+    select: SelectionArgs,
     /// Episodes at once (overrides the config's `threads`).
     #[arg(long)]
     threads: Option<std::num::NonZeroUsize>,
@@ -45,18 +35,8 @@ pub struct RunArgs {
 pub struct DryRunArgs {
     /// Experiment file.
     config: PathBuf,
-    /// List only shard `i` of `n`.
-    #[arg(long)]
-    shard: Option<Shard>,
-    /// List only this dataset row (repeatable).
-    #[arg(long = "dataset", value_name = "LABEL")]
-    datasets: Vec<String>,
-    /// List only this decoder entry (repeatable).
-    #[arg(long = "decoder", value_name = "NAME")]
-    decoders: Vec<String>,
-    /// List only each decoder entry's first N seeds.
-    #[arg(long, value_name = "N")]
-    max_seeds: Option<usize>,
+    #[command(flatten)]
+    select: SelectionArgs,
 }
 
 /// Validates the config, then runs every unfinished episode and prints what was done.
@@ -75,12 +55,12 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<()> {
         &exp,
         &runner,
         &RunOptions {
-            shard: args.shard,
+            shard: args.select.shard,
             threads: Some(threads),
             progress: Progress::Auto,
-            datasets: args.datasets,
-            decoders: args.decoders,
-            max_seeds: args.max_seeds,
+            datasets: args.select.datasets,
+            decoders: args.select.decoders,
+            max_seeds: args.select.max_seeds,
             stop_starting_after: args.stop_starting_after,
         },
     )
@@ -113,15 +93,7 @@ pub fn dry_run(args: DryRunArgs, registry: &Registry) -> anyhow::Result<()> {
     let exp = super::load::experiment(&args.config, registry)?;
     print!(
         "{}",
-        experiments::runner::dry_run_selected(
-            &exp,
-            args.shard,
-            &experiments::runner::Selection {
-                datasets: &args.datasets,
-                decoders: &args.decoders,
-                max_seeds: args.max_seeds,
-            }
-        )?
+        experiments::runner::dry_run_selected(&exp, args.select.shard, &args.select.selection())?
     );
     Ok(())
 }
