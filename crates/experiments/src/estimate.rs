@@ -19,9 +19,9 @@ use std::path::Path;
 use crate::config::Experiment;
 use crate::error::{ExperimentError, StoreError};
 use crate::plan::{expand, RunSpec};
-use crate::runner::{check_datasets, check_decoders, is_done, Selection};
+use crate::runner::{check_datasets, check_decoders, done_record, is_done, Selection};
 use crate::shard::Shard;
-use crate::store::{read_all, StoredRecord, RECORDS_DIR};
+use crate::store::{read_all, RECORDS_DIR};
 
 /// How a cell's pending runs are priced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -194,7 +194,7 @@ pub fn estimate(
         }
         let finished: Vec<f64> = runs
             .iter()
-            .filter_map(|r| stored(&done, r))
+            .filter_map(|r| done_record(&done, r))
             .map(|s| s.record.timing.episode_s)
             .collect();
         let basis = match mean(&finished) {
@@ -235,12 +235,6 @@ fn by_cell(all: &[RunSpec]) -> Vec<((String, String), Vec<&RunSpec>)> {
         }
     }
     cells
-}
-
-/// The stored record of `run`, under its id or its legacy id.
-fn stored<'a>(done: &'a BTreeMap<String, StoredRecord>, run: &RunSpec) -> Option<&'a StoredRecord> {
-    done.get(&run.run_id)
-        .or_else(|| done.get(&run.legacy_run_id))
 }
 
 /// Each (dataset, variant) cell's `step_mean_s` values in the results directory `dir`.

@@ -309,7 +309,13 @@ pub fn dry_run_selected(
 /// Whether `done` holds a record of `run`, under its id or its legacy id (a record made before
 /// run ids hashed resolved params).
 pub(crate) fn is_done<T>(done: &BTreeMap<String, T>, run: &RunSpec) -> bool {
-    done.contains_key(&run.run_id) || done.contains_key(&run.legacy_run_id)
+    done_record(done, run).is_some()
+}
+
+/// The entry of `done` that holds `run`'s record, under its id or its legacy id.
+pub(crate) fn done_record<'a, T>(done: &'a BTreeMap<String, T>, run: &RunSpec) -> Option<&'a T> {
+    done.get(&run.run_id)
+        .or_else(|| done.get(&run.legacy_run_id))
 }
 
 /// Whether `dataset` is in the selection (an empty selection holds every dataset).
